@@ -18,6 +18,7 @@ fly: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/lint-imports
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q tests/unit
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q tests/integration
 

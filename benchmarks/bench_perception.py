@@ -2,14 +2,14 @@
 
 Run: ``python benchmarks/bench_perception.py [repeats]``. Prints medians in microseconds
 (after warm-up, i.e. numba compilation). The logic lives in
-:func:`tubefly.sensing.obstacles.bench_perception` so ``tubefly bench`` can call it.
+:func:`tubefly.bench.perception.bench_perception` so ``tubefly bench`` can call it.
 """
 
 from __future__ import annotations
 
 import sys
 
-from tubefly.sensing.obstacles import bench_perception
+from tubefly.bench.perception import bench_perception
 
 
 def run(repeats: int = 200) -> dict[str, float]:

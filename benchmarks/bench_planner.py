@@ -1,6 +1,6 @@
 """Planning latency of R-TIP with a full cloud memory (4 stored 64 x 48 clouds + newest).
 
-Runs :func:`tubefly.planning.rtip.bench_planner` (synthetic world-1-like pole forests,
+Runs :func:`tubefly.bench.planner.bench_planner` (synthetic world-1-like pole forests,
 5 m/s, perfect tracking) and prints the medians and 99th percentiles in ms. Targets on
 the reference machine: median <= 2 ms, p99 <= 5 ms.
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from tubefly.planning.rtip import bench_planner
+from tubefly.bench.planner import bench_planner
 
 TARGETS_MS = {"replan_ms_median": 2.0, "replan_ms_p99": 5.0}
 

@@ -1,7 +1,7 @@
 """CASC on a 1-DOF nonlinear plant: no adaptation, tracking-only, composite.
 
 Plant ``x_ddot = a1 |x_dot| x_dot + a2 sin(x) + b u + d(t)`` (a1, a2, b unknown to the
-controller, f_bar = 0) tracking a sum of sinusoids; see ``tubefly.control.sliding_demo``.
+controller, f_bar = 0) tracking a sum of sinusoids; see ``tubefly.demos.sliding_1dof``.
 
     MPLBACKEND=Agg python examples/sliding_1dof.py --out out/sliding_1dof
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tubefly.control.sliding_demo import Adaptation, Demo1DofResult, Gains1Dof, simulate_1dof
+from tubefly.demos.sliding_1dof import Adaptation, Demo1DofResult, Gains1Dof, simulate_1dof
 
 COLORS = {
     Adaptation.NONE: "tab:gray",

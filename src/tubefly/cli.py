@@ -128,8 +128,8 @@ def reproduce(out: Path, quick: bool, seed: int, workers: int) -> None:
 
 
 def _register_subcommands() -> None:
-    from tubefly.experiments.sweep_commands import sweep, sweep_report
-    from tubefly.world.commands import world
+    from tubefly.commands.world import world
+    from tubefly.experiments.sweeps.commands import sweep, sweep_report
 
     main.add_command(world)
     main.add_command(sweep)

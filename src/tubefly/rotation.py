@@ -161,3 +161,8 @@ def quat_angle(q: np.ndarray) -> float:
     """Rotation angle (rad, in [0, pi]) of unit ``q``, double cover handled."""
     vn = math.sqrt(q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
     return 2.0 * math.atan2(vn, abs(q[0]))
+
+
+def wrap_angle(angle: float) -> float:
+    """``angle`` (rad) wrapped into [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

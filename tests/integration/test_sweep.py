@@ -16,8 +16,8 @@ import pyarrow.dataset as pads
 import pytest
 from click.testing import CliRunner
 
-from tubefly.experiments import sweep as sw
-from tubefly.experiments.sweep_commands import sweep, sweep_report
+from tubefly.experiments import sweeps as sw
+from tubefly.experiments.sweeps.commands import sweep, sweep_report
 from tubefly.sim import loop
 from tubefly.sim.loop import ExitStatus
 
@@ -48,7 +48,7 @@ def manifest_keys(out: Path) -> set[str]:
 
 
 def sweep_cmd(*args: str) -> list[str]:
-    code = "from tubefly.experiments.sweep_commands import standalone; standalone()"
+    code = "from tubefly.experiments.sweeps.commands import standalone; standalone()"
     return [sys.executable, "-c", code, "sweep", *args]
 
 

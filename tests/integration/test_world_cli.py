@@ -5,7 +5,7 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from tubefly.world.commands import world
+from tubefly.commands.world import world
 from tubefly.world.forest import save_world, world1
 
 pytestmark = pytest.mark.integration

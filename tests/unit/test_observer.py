@@ -18,16 +18,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
+from tubefly.bench.observer import bench_observer
 from tubefly.errors import ConfigError
+from tubefly.estimation.eskf import propagate, propagate_covariance, quat_exp, quat_log
 from tubefly.estimation.observer import (
     ErrorStateObserver,
     ObserverHealth,
-    bench_observer,
-    propagate,
-    propagate_covariance,
-    quat_exp,
     quat_from_gravity_and_yaw,
-    quat_log,
 )
 from tubefly.params import VehicleParams, load_vehicle
 from tubefly.rotation import (

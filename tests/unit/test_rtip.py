@@ -10,26 +10,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tubefly.bench.planner import bench_planner
+from tubefly.bench.synthetic import fly_synthetic, random_forest, synthetic_pole_cloud
 from tubefly.config import validated
 from tubefly.errors import ConfigError
+from tubefly.planning.candidates import direction_costs, goal_in_view, sample_directions
+from tubefly.planning.check import check_primitives, within_altitude_band
+from tubefly.planning.config import VFOV_64X48_DEG, PlannerConfig, PlannerStatus
 from tubefly.planning.memory import CloudMemory, brute_force_distance
 from tubefly.planning.primitives import Primitive, velocity_change_segments
-from tubefly.planning.rtip import (
-    VFOV_64X48_DEG,
-    PlannerConfig,
-    PlannerStatus,
-    RtipPlanner,
-    bench_planner,
-    check_primitives,
-    direction_costs,
-    fly_synthetic,
-    goal_in_view,
-    random_forest,
-    sample_directions,
-    synthetic_pole_cloud,
-    within_altitude_band,
-    yaw_segment,
-)
+from tubefly.planning.rtip import RtipPlanner
+from tubefly.planning.yaw import yaw_segment
 from tubefly.rotation import quat_from_yaw
 from tubefly.types import State
 

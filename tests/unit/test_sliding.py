@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tubefly.control import sliding as sl
-from tubefly.control.sliding_demo import (
+from tubefly.demos.sliding_1dof import (
     Gains1Dof,
     Model1Dof,
     Plant1Dof,

@@ -11,14 +11,15 @@ import scipy.stats
 
 from tubefly.dynamics.disturbance import DisturbanceConfig
 from tubefly.errors import ConfigError
-from tubefly.experiments import sweep as sw
-from tubefly.experiments.sweep_report import (
+from tubefly.experiments import sweeps as sw
+from tubefly.experiments.sweeps import (
     cell_stats,
     is_success,
     markdown_table,
     wilson_interval,
     write_report,
 )
+from tubefly.experiments.sweeps.store import _base_row
 from tubefly.sim.scenario import load_scenario
 
 SWEEPS = Path(__file__).parents[2] / "sweeps"
@@ -199,7 +200,7 @@ def test_key_is_the_configuration_and_the_version(monkeypatch: pytest.MonkeyPatc
     assert sw.flight_key(a) == sw.flight_key(load_scenario("hover", seed=1))
     assert sw.flight_key(a) != sw.flight_key(load_scenario("hover", seed=2))
     key = sw.flight_key(a)
-    monkeypatch.setattr(sw, "__version__", "99.0")
+    monkeypatch.setattr("tubefly.experiments.sweeps.keys.__version__", "99.0")
     assert sw.flight_key(a) != key
 
 
@@ -236,8 +237,8 @@ def test_rows_of_any_kind_read_as_one_table(tmp_path: Path) -> None:
     folder = tmp_path / "flights"
     folder.mkdir()
     rows = [
-        {**sw._base_row(tasks[0]), **sw.summary_columns(HOVER_SUMMARY, tasks[0].labels)},
-        {**sw._base_row(tasks[1]), **sw.summary_columns(WORLD_SUMMARY, tasks[1].labels)},
+        {**_base_row(tasks[0]), **sw.summary_columns(HOVER_SUMMARY, tasks[0].labels)},
+        {**_base_row(tasks[1]), **sw.summary_columns(WORLD_SUMMARY, tasks[1].labels)},
         sw.error_row(tasks[2], ValueError("no such world"), "Traceback ..."),
     ]
     for row in rows:

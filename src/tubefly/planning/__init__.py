@@ -1,11 +1,14 @@
-"""Local planning: R-TIP primitives and planner, cloud memory, tube coupling, Phi laws.
+"""Local planning: R-TIP's named steps, the planner composing them, tube coupling, Phi laws.
 
+- :mod:`~tubefly.planning.config`: parameters, status and the per-cycle report;
 - :mod:`~tubefly.planning.primitives`: R-TIP's closed-form, per-axis, jerk- and
-  acceleration-limited velocity changes, the emergency stop and the take-off climb.
-- :mod:`~tubefly.planning.memory`: the k-d tree memory of the last point clouds and
-  R-TIP's distance to the obstacles.
-- :mod:`~tubefly.planning.rtip`: the planner (:class:`RtipPlanner`), its named steps and
-  its benchmark (:func:`~tubefly.planning.rtip.bench_planner`).
+  acceleration-limited velocity changes, the stops and the take-off climb;
+- :mod:`~tubefly.planning.memory`: what the planner knows of the obstacles (the map);
+- :mod:`~tubefly.planning.candidates`: directions, their costs, their primitives;
+- :mod:`~tubefly.planning.check`: collision checking (batched sphere tracing, band);
+- :mod:`~tubefly.planning.select`: the cost of checked candidates and the stops;
+- :mod:`~tubefly.planning.yaw`: the rate-limited heading;
+- :mod:`~tubefly.planning.rtip`: the planner (:class:`RtipPlanner`), one cycle per cloud;
 - :mod:`~tubefly.planning.tube`: the collision buffer from the controller's tube and the
   boundary-layer (Phi) laws.
 
@@ -15,15 +18,9 @@ Contract with the simulation loop: on every depth frame call
 the Phi law's ``update``; at the controller rate call ``planner.reference(t)``.
 """
 
+from tubefly.planning.config import PlannerConfig, PlannerCounters, PlannerStatus, PlanReport
 from tubefly.planning.primitives import AxisLimits, Primitive
-from tubefly.planning.rtip import (
-    PlannerConfig,
-    PlannerCounters,
-    PlannerStatus,
-    PlanReport,
-    RtipPlanner,
-    bench_planner,
-)
+from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import (
     BufferMode,
     ClearPathPhiLaw,
@@ -49,7 +46,6 @@ __all__ = [
     "PlannerStatus",
     "Primitive",
     "RtipPlanner",
-    "bench_planner",
     "collision_buffer",
     "make_phi_law",
 ]

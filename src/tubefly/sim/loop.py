@@ -34,14 +34,9 @@ from tubefly.dynamics.plant import OMEGA, POS, QUAT, ROTOR, VEL, Plant
 from tubefly.errors import ConfigError
 from tubefly.estimation.base import Estimator, PerfectState
 from tubefly.estimation.observer import ErrorStateObserver
-from tubefly.experiments.metrics import (
-    control_effort,
-    estimation_metrics,
-    section_metrics,
-    tracking_metrics,
-)
 from tubefly.params import NominalVehicle, VehicleParams
-from tubefly.planning.rtip import PlanReport, RtipPlanner
+from tubefly.planning.config import PlanReport
+from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import BufferMode, collision_buffer, make_phi_law
 from tubefly.rotation import quat_from_yaw
 from tubefly.sensing.depth import DepthCamera
@@ -49,6 +44,12 @@ from tubefly.sensing.imu import Imu
 from tubefly.sensing.obstacles import count_obstacles
 from tubefly.sensing.pose import PoseSensor
 from tubefly.sim.log import Channel, FlightLog, LogRecorder
+from tubefly.sim.metrics import (
+    control_effort,
+    estimation_metrics,
+    section_metrics,
+    tracking_metrics,
+)
 from tubefly.sim.mission import ReferenceSource, make_reference_source
 from tubefly.sim.scenario import MissionKind, Scenario
 from tubefly.types import Command, State

@@ -27,7 +27,7 @@ from tubefly.params import (
     read_toml,
     resolve_shipped,
 )
-from tubefly.planning.rtip import PlannerConfig
+from tubefly.planning.config import PlannerConfig
 from tubefly.planning.tube import BufferMode, PhiLawConfig, PhiLawKind
 from tubefly.sensing.depth import DepthCameraConfig
 from tubefly.sensing.obstacles import ObstacleCountConfig

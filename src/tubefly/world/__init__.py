@@ -1,6 +1,6 @@
 """Pole forests (world 1 and 2 of the paper, world files) and collision truth.
 
-The click command ``tubefly world`` lives in :mod:`tubefly.world.commands` (not imported
+The click command ``tubefly world`` lives in :mod:`tubefly.commands.world` (not imported
 here, so the simulator does not pull in click, rich or matplotlib).
 """
 

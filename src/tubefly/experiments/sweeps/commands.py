@@ -2,18 +2,18 @@
 
 ``tubefly sweep SPEC.toml --out DIR [--workers N | --scheduler tcp://HOST:PORT]
 [--retry-failed] [--dry-run] [--quiet]`` runs (or resumes) the sweep of a spec
-(:mod:`tubefly.experiments.sweep`) into ``DIR``; ``tubefly sweep-report DIR [--no-plots]``
+(:mod:`tubefly.experiments.sweeps`) into ``DIR``; ``tubefly sweep-report DIR [--no-plots]``
 writes ``DIR/report.md`` (also printed) and ``DIR/success_vs_<axis>.png``
-(:mod:`tubefly.experiments.sweep_report`).
+(:mod:`tubefly.experiments.sweeps.report`).
 
 Register them on the CLI group with ``main.add_command(sweep)`` and
 ``main.add_command(sweep_report)``. Without the CLI:
-``python -m tubefly.experiments.sweep_commands sweep SPEC --out DIR``.
+``python -m tubefly.experiments.sweeps.commands sweep SPEC --out DIR``.
 
 Exit codes: 0 done (flights recorded with an error do not change it; the summary line
-counts them), 1 the sweep could not go on (:class:`~tubefly.experiments.sweep.SweepError`;
-finished flights are kept, rerun to resume), 2 refused input (one line on stderr),
-130 interrupted.
+counts them), 1 the sweep could not go on
+(:class:`~tubefly.experiments.sweeps.runner.SweepError`; finished flights are kept, rerun
+to resume), 2 refused input (one line on stderr), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     @refuse_bad_input
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        from tubefly.experiments.sweep import SweepError
+        from tubefly.experiments.sweeps.runner import SweepError
 
         try:
             return fn(*args, **kwargs)
@@ -86,7 +86,8 @@ def sweep(
     quiet: bool,
 ) -> None:
     """Fly every flight of the sweep SPEC (TOML) into --out, skipping those already done."""
-    from tubefly.experiments.sweep import build_tasks, load_spec, run_sweep
+    from tubefly.experiments.sweeps.runner import run_sweep
+    from tubefly.experiments.sweeps.spec import build_tasks, load_spec
 
     parsed = load_spec(spec)
     tasks = build_tasks(parsed)
@@ -119,7 +120,7 @@ def sweep(
 @_one_line_errors
 def sweep_report(out: Path, no_plots: bool) -> None:
     """Success and collision rates per cell of the sweep in OUT (report.md and plots)."""
-    from tubefly.experiments.sweep_report import write_report
+    from tubefly.experiments.sweeps.report import write_report
 
     report = write_report(out, plots=not no_plots)
     click.echo(report.markdown, nl=False)
@@ -128,7 +129,10 @@ def sweep_report(out: Path, no_plots: bool) -> None:
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def standalone() -> None:
-    """Sweep commands without the tubefly CLI (``python -m tubefly.experiments.sweep_commands``)."""
+    """Sweep commands without the tubefly CLI.
+
+    Run as ``python -m tubefly.experiments.sweeps.commands``.
+    """
 
 
 standalone.add_command(sweep)

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from tubefly.errors import ConfigError
-from tubefly.experiments.sweep import read_flights, read_manifest
+from tubefly.experiments.sweeps.store import read_flights, read_manifest
 
 __all__ = [
     "CellStats",

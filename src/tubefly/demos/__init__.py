@@ -1,0 +1,1 @@
+"""Demonstrations outside the flight software: the 1-DOF sliding controller (Sec. III-IV)."""

@@ -1,0 +1,106 @@
+"""Steps 4-6 of the cycle: sample directions, cost them, build their primitives.
+
+RTIP.md ("Candidate directions", "The primitive"); frames: world W, SI units.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tubefly.planning.config import PlannerConfig
+from tubefly.planning.primitives import (
+    Segments,
+    positions_at,
+    positions_speeds_at,
+    velocity_change_segments,
+)
+from tubefly.rotation import wrap_angle
+
+
+def sample_directions(yaw_rad: float, config: PlannerConfig) -> np.ndarray:
+    """Candidate unit directions, (n_azimuth * n_elevation, 3), world frame W.
+
+    RTIP.md: ``d = [cos(theta) cos(phi), sin(theta) cos(phi), sin(phi)]`` with theta on a
+    linspace over +-hfov/2 and phi over +-vfov/2, rotated into the world by the heading
+    ``yaw_rad`` (rad) of the camera (level frame; see the module docstring).
+    """
+    th = np.linspace(-0.5, 0.5, config.n_azimuth) * math.radians(config.hfov_deg)
+    ph = np.linspace(-0.5, 0.5, config.n_elevation) * math.radians(config.vfov_deg)
+    if config.n_azimuth == 1:
+        th = np.zeros(1)
+    if config.n_elevation == 1:
+        ph = np.zeros(1)
+    TH, PH = np.meshgrid(th + yaw_rad, ph, indexing="ij")
+    return np.stack(
+        [np.cos(TH) * np.cos(PH), np.sin(TH) * np.cos(PH), np.sin(PH)], axis=-1
+    ).reshape(-1, 3)
+
+
+def goal_in_view(goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig) -> bool:
+    """Whether the unit goal direction (W) lies inside the sampled field of view.
+
+    RTIP.md: "If the goal direction itself is inside the field of view it is added first,
+    at cost 0." Azimuth relative to ``yaw_rad`` within +-hfov/2, elevation within +-vfov/2.
+    """
+    az = wrap_angle(math.atan2(goal_dir[1], goal_dir[0]) - yaw_rad)
+    el = math.atan2(goal_dir[2], math.hypot(goal_dir[0], goal_dir[1]))
+    tol = 1e-9
+    return (
+        abs(az) <= 0.5 * math.radians(config.hfov_deg) + tol
+        and abs(el) <= 0.5 * math.radians(config.vfov_deg) + tol
+    )
+
+
+def direction_costs(
+    dirs: np.ndarray,
+    goal_dir: np.ndarray,
+    last_dir: np.ndarray | None,
+    config: PlannerConfig,
+) -> np.ndarray:
+    """R-TIP's cost of unit directions ``dirs`` ((n, 3), W) against the goal, (n,).
+
+    RTIP.md: ``acos(d_xy . g_xy)^2 + (W acos(d_v . g_v))^2 + 0.05 acos(d . last)^2``, the
+    2-D projections normalised, W = ``vertical_weight``; the vertical angle is taken as
+    the difference of elevation angles (module docstring). ``last_dir`` is the current
+    primitive's direction (None: no such term).
+    """
+    g = np.asarray(goal_dir, dtype=float)
+    gxy = g[:2] / max(float(np.hypot(g[0], g[1])), 1e-12)
+    dxy = dirs[:, :2] / np.maximum(np.hypot(dirs[:, 0], dirs[:, 1]), 1e-12)[:, None]
+    horiz = np.arccos(np.clip(dxy @ gxy, -1.0, 1.0))
+    el_d = np.arctan2(dirs[:, 2], np.hypot(dirs[:, 0], dirs[:, 1]))
+    el_g = math.atan2(g[2], math.hypot(g[0], g[1]))
+    cost = horiz**2 + (config.vertical_weight * (el_d - el_g)) ** 2
+    if last_dir is not None:
+        last = np.arccos(np.clip(dirs @ np.asarray(last_dir, dtype=float), -1.0, 1.0))
+        cost = cost + config.last_weight * last**2
+    return cost
+
+
+def build_candidates(state: np.ndarray, dirs: np.ndarray, config: PlannerConfig) -> Segments:
+    """Primitives of all candidates from one start state: a batch ``(n, 3, 4)``.
+
+    RTIP.md: terminal velocity ``v_f = v_max d``, each axis solved independently in closed
+    form (:func:`~tubefly.planning.primitives.velocity_change_segments`). ``state`` is the
+    reference ``(p, v, a)`` as a (>= 3, 3) array (m, m/s, m/s^2, W); times are relative
+    to the cycle.
+    """
+    p0, v0, a0 = state[0], state[1], state[2]
+    return velocity_change_segments(p0, v0, a0, config.v_max_mps * dirs, limits=config.limits)
+
+
+def subset_segments(seg: Segments, idx: np.ndarray) -> Segments:
+    """The primitives ``idx`` of a batch, as a smaller batch."""
+    return Segments(seg.t[idx], seg.p[idx], seg.v[idx], seg.a[idx], seg.j[idx])
+
+
+def segment_positions(seg: Segments, cand: np.ndarray, t_rel: np.ndarray) -> np.ndarray:
+    """Positions ((m, 3), m, W) of candidates ``cand`` at relative times ``t_rel`` (s)."""
+    return positions_at(seg.t, seg.p, seg.v, seg.a, seg.j, cand.astype(np.int64), t_rel)
+
+
+def segment_positions_speeds(seg: Segments, cand: np.ndarray, t_rel: np.ndarray) -> np.ndarray:
+    """Positions and speeds ((m, 4): x, y, z m, |v| m/s) of ``cand`` at ``t_rel`` (s)."""
+    return positions_speeds_at(seg.t, seg.p, seg.v, seg.a, seg.j, cand.astype(np.int64), t_rel)

@@ -1,0 +1,241 @@
+"""R-TIP's parameters, status and per-cycle report (the planner's vocabulary).
+
+Defaults follow ``RTIP.md``; every deviation is said in the field's description and in
+:mod:`tubefly.planning.rtip`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from tubefly.config import StrictModel
+from tubefly.planning.primitives import (
+    AxisLimits,
+)
+
+VFOV_64X48_DEG = math.degrees(2.0 * math.atan(math.tan(math.radians(30.0)) * 48.0 / 64.0))
+"""Vertical field of view of a 60 deg, 64 x 48 pinhole camera, deg (about 46.83)."""
+
+
+class PlannerConfig(StrictModel):
+    """R-TIP parameters (a ``[planner]`` table). Defaults: RTIP.md unless said otherwise.
+
+    Attributes:
+        v_max_mps: cruise speed, |v_f| of every candidate, m/s (RTIP.md, paper: 5).
+        j_max_mps3: jerk limit per axis, m/s^3 (10).
+        a_max_mps2: acceleration limit per axis, m/s^2 (8).
+        j_soft_mps3: softer jerk for small velocity changes, m/s^3 (5).
+        soft_dv_fraction: a change ``|dv| <= soft_dv_fraction * v_max`` is small
+            (assumed 0.2; RTIP.md gives no number).
+        a_stop_mps2: stopping deceleration per axis, m/s^2 (8).
+        j_stop_mps3: jerk limit of emergency stops, m/s^3 (10, the cruise jerk; RTIP.md
+            gives none). From the 5-6 m/s^2 a cruise primitive can be accelerating with, a
+            10 m/s^3 stop first speeds up by a^2 / (2 j), about 1.6 m/s, before braking.
+            Measured over the 200 paper-conditions flights, 30 m/s^3 did not raise CASC's
+            success (94 % either way) but shook it out of its tube (fraction inside down
+            to 0.92 in the worst flight, thrust-gain errors above 10 % in 60 % of flights
+            instead of 29 %), so the default stays at 10.
+        sensor_range_m: collision-check length, m (the paper's sensor range, 6; the
+            authors' parameters had 7).
+        hfov_deg: horizontal field of view of the sampled directions, deg (60).
+        vfov_deg: vertical field of view, deg (64 x 48 aspect: about 46.8).
+        n_azimuth: directions across ``hfov`` (5).
+        n_elevation: directions across ``vfov`` (5).
+        vertical_weight: W, weight of the vertical angle in the cost (5).
+        last_weight: weight of the angle to the current direction (0.05).
+        late_collision_weight: cost per m^2 of a collision beyond the safe distance,
+            ``w (sensor_range - travelled)^2`` (0.05).
+        safe_distance_m: a collision closer than this is infeasible, m (3; see the
+            module docstring for the stopping-distance floor).
+        stop_margin_m: margin added to the stopping distance in that floor, m (assumed
+            0.5: a few frames of travel at 5 m/s before the next check).
+        mem_distance_m: the current primitive is kept only while the distance flown on
+            it (straight line from where it was adopted) is below this, m (2.9).
+        z_min_m: lowest altitude of planned positions, m (0.2).
+        z_max_m: highest altitude of planned positions, m (2.0).
+        goal_radius_m: the goal counts as reached within this distance, m (1).
+        yaw_rate_max_radps: yaw rate limit, rad/s (1).
+        yaw_gain_per_s: yaw rate per rad of heading error below the limit, 1/s (assumed 2).
+        yaw_min_speed_mps: below this horizontal speed the heading is held, m/s (assumed
+            0.5: the direction of a slow velocity is noise).
+        knn_k: K of the distance, ``sqrt(mean of the K squared NN distances)`` (1: the
+            exact distance to the nearest point; RTIP.md's 10 overestimates it, see the
+            module docstring).
+        memory_clouds: stored clouds kept besides the newest (4).
+        memory_period_s: a cloud is stored at most once per this, s (1).
+        memory_min_motion_m: ... and only once the camera moved this far since the last
+            stored one, m (assumed 0.5; not in RTIP.md, see
+            :class:`~tubefly.planning.memory.CloudMemory`).
+        memory_min_turn_rad: ... or turned this much, rad (assumed 0.26, 15 deg).
+        shift_threshold_m: estimate-to-reference distance that shifts the reference, m
+            (0.5).
+        takeoff_altitude_m: cruise altitude the take-off climbs to, m, W z (assumed 1.5,
+            the goal altitude of the paper's worlds here).
+        takeoff_speed_mps: top climb rate of the take-off, m/s (assumed 1).
+        takeoff_wait_s: time on the ground before the climb, s (assumed 1, as the hover
+            mission).
+        trace_sample_step_m: collision check: first spacing of the samples along each
+            primitive, m (assumed 0.5; :func:`check_primitives`).
+        trace_min_step_m: collision check: finest spacing (the fine grid's step); a piece
+            of path this short that the spheres do not cover grazes the buffer and counts
+            as a collision, m (assumed 0.05).
+        trace_max_grid: collision check: cap of the fine grid's points per primitive
+            (assumed 1024; beyond it a grid step may exceed ``trace_min_step_m``, which
+            only makes the check more conservative).
+        trace_window_samples: collision check: samples of the first window along the
+            path (assumed 4, i.e. 2 m); each next window is twice as long, and only
+            candidates without a collision so far are sampled further.
+        batch_sizes: candidates checked together, in cost order, before the next batch
+            (assumed (3, 8), then all the rest; all at once during an emergency stop or
+            after a search without a free one); the search stops at the first free one.
+        observed_only: a path is clear only as far as the memory's views have observed
+            it (horizontal field of view ``hfov_deg`` and range ``sensor_range_m`` of
+            each cloud's camera pose); beyond, it counts as blocked (not in RTIP.md,
+            which takes unobserved space as free; False restores that).
+        observed_near_m: space within this of the camera counts as observed, m
+            (assumed 1: the relaxed primitives may start off sideways, e.g. at 45 deg
+            from rest, before turning to their direction).
+    """
+
+    v_max_mps: float = Field(5.0, gt=0.0, allow_inf_nan=False)
+    j_max_mps3: float = Field(10.0, gt=0.0, allow_inf_nan=False)
+    a_max_mps2: float = Field(8.0, gt=0.0, allow_inf_nan=False)
+    j_soft_mps3: float = Field(5.0, gt=0.0, allow_inf_nan=False)
+    soft_dv_fraction: float = Field(0.2, ge=0.0, le=1.0)
+    a_stop_mps2: float = Field(8.0, gt=0.0, allow_inf_nan=False)
+    j_stop_mps3: float = Field(10.0, gt=0.0, allow_inf_nan=False)
+    sensor_range_m: float = Field(6.0, gt=0.0, allow_inf_nan=False)
+    hfov_deg: float = Field(60.0, gt=0.0, lt=180.0)
+    vfov_deg: float = Field(VFOV_64X48_DEG, ge=0.0, lt=180.0)
+    n_azimuth: int = Field(5, ge=1)
+    n_elevation: int = Field(5, ge=1)
+    vertical_weight: float = Field(5.0, ge=0.0, allow_inf_nan=False)
+    last_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    late_collision_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    safe_distance_m: float = Field(3.0, ge=0.0, allow_inf_nan=False)
+    stop_margin_m: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    mem_distance_m: float = Field(2.9, ge=0.0, allow_inf_nan=False)
+    z_min_m: float = Field(0.2, allow_inf_nan=False)
+    z_max_m: float = Field(2.0, allow_inf_nan=False)
+    goal_radius_m: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    yaw_rate_max_radps: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    yaw_gain_per_s: float = Field(2.0, gt=0.0, allow_inf_nan=False)
+    yaw_min_speed_mps: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    knn_k: int = Field(1, ge=1)
+    memory_clouds: int = Field(4, ge=0)
+    memory_period_s: float = Field(1.0, ge=0.0, allow_inf_nan=False)
+    memory_min_motion_m: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    memory_min_turn_rad: float = Field(0.26, ge=0.0, allow_inf_nan=False)
+    shift_threshold_m: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    takeoff_altitude_m: float = Field(1.5, allow_inf_nan=False)
+    takeoff_speed_mps: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    takeoff_wait_s: float = Field(1.0, ge=0.0, allow_inf_nan=False)
+    trace_sample_step_m: float = Field(0.5, gt=0.0, allow_inf_nan=False)
+    trace_min_step_m: float = Field(0.05, gt=0.0, allow_inf_nan=False)
+    trace_max_grid: int = Field(1024, ge=2)
+    trace_window_samples: int = Field(4, ge=1)
+    batch_sizes: tuple[int, ...] = (3, 8)
+    observed_only: bool = True
+    observed_near_m: float = Field(1.0, ge=0.0, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PlannerConfig:
+        if not self.z_min_m < self.z_max_m:
+            raise ValueError(f"z_min_m ({self.z_min_m:g}) must be < z_max_m ({self.z_max_m:g})")
+        if not self.z_min_m <= self.takeoff_altitude_m <= self.z_max_m:
+            raise ValueError(
+                f"takeoff_altitude_m ({self.takeoff_altitude_m:g}) must lie in "
+                f"[z_min_m, z_max_m] = [{self.z_min_m:g}, {self.z_max_m:g}]"
+            )
+        if any(b < 1 for b in self.batch_sizes):
+            raise ValueError(f"batch_sizes must be >= 1 (got {self.batch_sizes})")
+        if self.trace_min_step_m > self.trace_sample_step_m:
+            raise ValueError("trace_min_step_m must be <= trace_sample_step_m")
+        return self
+
+    @property
+    def limits(self) -> AxisLimits:
+        """Per-axis limits of the candidates' velocity changes."""
+        return AxisLimits(
+            j_max=self.j_max_mps3,
+            a_max=self.a_max_mps2,
+            j_soft=self.j_soft_mps3,
+            soft_dv=self.soft_dv_fraction * self.v_max_mps,
+        )
+
+
+class PlannerStatus(StrEnum):
+    """What the planner is doing."""
+
+    TAKEOFF = "takeoff"
+    """Waiting on the ground, then climbing vertically to the cruise altitude."""
+    CRUISE = "cruise"
+    """Following a collision-checked primitive."""
+    EMERGENCY_STOP = "emergency_stop"
+    """No feasible candidate: decelerating to rest (planning goes on every cloud)."""
+    GOAL_STOP = "goal_stop"
+    """Stopping at the goal (the stopping distance reached the goal distance)."""
+    GOAL_REACHED = "goal_reached"
+    """At rest within the goal radius; holding."""
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """What one planning cycle did.
+
+    Attributes:
+        t_s: cloud time, s.
+        latency_ms: wall time from the cloud's arrival to the end of planning, ms
+            (k-d tree build included).
+        replanned: a new primitive (cruise or stop) replaced the one followed.
+        emergency: the planner is executing an emergency stop after this cycle.
+        n_candidates_checked: candidates collision-checked (the current one included).
+        direction: (3,) unit direction of the primitive followed, W (zeros when stopping
+            or taking off).
+        goal_path_clear: the goal-directed candidate was inside the field of view and
+            collision-free (it is then always the one followed: no detour).
+        status: :class:`PlannerStatus` value after the cycle.
+        buffer_m: collision buffer used, m.
+        clear_length_m: distance along the followed primitive certified clear, m
+            (0 when not cruising).
+        clear_until_s: time up to which the followed primitive is certified clear, s
+            (the cloud time when not cruising).
+        reference_shifted: the reference was shifted to the estimate this cycle.
+        detour: cruising in a direction other than the goal's.
+    """
+
+    t_s: float
+    latency_ms: float
+    replanned: bool
+    emergency: bool
+    n_candidates_checked: int
+    direction: np.ndarray
+    goal_path_clear: bool
+    status: str
+    buffer_m: float
+    clear_length_m: float = 0.0
+    clear_until_s: float = 0.0
+    reference_shifted: bool = False
+    detour: bool = False
+
+
+@dataclass(frozen=True)
+class PlannerCounters:
+    """Event counts since construction.
+
+    Attributes:
+        replans: cycles that adopted a new primitive (cruise or stop).
+        emergency_stops: entries into an emergency stop.
+        reference_shifts: reference shifts to the estimate.
+        clouds: clouds received.
+    """
+
+    replans: int = 0
+    emergency_stops: int = 0
+    reference_shifts: int = 0
+    clouds: int = 0
