@@ -163,16 +163,21 @@ class NominalVehicle(StrictModel):
     """What the flight software believes. It never sees :class:`VehicleParams`.
 
     The nominal throttle map is linear, ``F = thrust_per_throttle_N * throttle`` per
-    rotor (the software's b of eq. 21); CASC learns the true gain online.
+    rotor (the software's b of eq. 21); CASC learns the true gain online. A vehicle that
+    takes rotor thrusts or a wrench has no throttle map: ``thrust_per_throttle_N`` may
+    then be left out (a throttle-mode controller refuses that, see :meth:`command_map`).
+    ``max_rotor_thrust_N``: the largest force one rotor makes, N (nominal); limits the
+    rotor-thrust and wrench commands; default the force at full throttle, if known.
     """
 
     mass_kg: PositiveFloat
     inertia_kgm2: tuple[Vec3, Vec3, Vec3]
     arm_length_m: PositiveFloat
     yaw_torque_coefficient_m: PositiveFloat
-    thrust_per_throttle_N: PositiveFloat
+    thrust_per_throttle_N: PositiveFloat | None = None
     drag_coefficient_per_m: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat]
     radius_m: PositiveFloat
+    max_rotor_thrust_N: PositiveFloat | None = None
     imu: ImuParams | None = Field(default=None, description="datasheet noise of the IMU")
     pose_sensor: PoseSensorParams | None = Field(
         default=None, description="specified noise and latency of the pose source"
@@ -185,14 +190,60 @@ class NominalVehicle(StrictModel):
 
     @property
     def hover_throttle(self) -> float:
-        """Throttle at which the nominal model hovers."""
+        """Throttle at which the nominal model hovers (NaN without a throttle map)."""
+        if self.thrust_per_throttle_N is None:
+            return float("nan")
         return self.mass_kg * GRAVITY_MPS2 / 4.0 / self.thrust_per_throttle_N
+
+    @property
+    def rotor_thrust_limit_N(self) -> float:
+        """Largest nominal force of one rotor, N.
+
+        ``max_rotor_thrust_N``, else the force at full throttle, else infinite (unknown).
+        """
+        if self.max_rotor_thrust_N is not None:
+            return self.max_rotor_thrust_N
+        if self.thrust_per_throttle_N is not None:
+            return self.thrust_per_throttle_N
+        return math.inf
+
+    def command_map(self, output: str = "throttles") -> tuple[float, float]:
+        """(k, c_max): the nominal map of one rotor's command for an actuator mode.
+
+        A command c (per rotor, in [0, c_max]) asks for the force ``k * c`` N under the
+        nominal model. ``"throttles"``: c is the throttle, k = ``thrust_per_throttle_N``,
+        c_max = 1 (refused with a :class:`ConfigError` if the throttle map is missing).
+        ``"rotor_thrusts"`` and ``"wrench"``: c is a virtual throttle with the nominal
+        hover at c = 0.5 (k = m g / 2, not in paper; it keeps the meaning of CASC's
+        adaptation rates, tuned for a hover throttle near 0.4), and
+        c_max = ``rotor_thrust_limit_N / k`` (infinite if unknown).
+        """
+        if output == "throttles":
+            if self.thrust_per_throttle_N is None:
+                raise ConfigError(
+                    "nominal.thrust_per_throttle_N: output 'throttles' needs the nominal "
+                    "throttle map (N per unit throttle per rotor); give it, or choose "
+                    "output 'rotor_thrusts' or 'wrench'"
+                )
+            return self.thrust_per_throttle_N, 1.0
+        if output in ("rotor_thrusts", "wrench"):
+            k = self.mass_kg * GRAVITY_MPS2 / 2.0
+            return k, self.rotor_thrust_limit_N / k
+        raise ConfigError(
+            f"output: unknown actuator mode {output!r} (allowed: throttles, rotor_thrusts, wrench)"
+        )
 
     @model_validator(mode="after")
     def _can_hover(self) -> NominalVehicle:
-        if self.hover_throttle >= 1.0:
+        if self.thrust_per_throttle_N is not None and self.hover_throttle >= 1.0:
             raise ValueError(
                 f"thrust_per_throttle_N: hover needs throttle {self.hover_throttle:.2f} >= 1"
+            )
+        hover_per_rotor = self.mass_kg * GRAVITY_MPS2 / 4.0
+        if self.max_rotor_thrust_N is not None and self.max_rotor_thrust_N <= hover_per_rotor:
+            raise ValueError(
+                f"max_rotor_thrust_N: {self.max_rotor_thrust_N:.3g} N per rotor cannot "
+                f"hover (needs more than {hover_per_rotor:.3g} N)"
             )
         return self
 

@@ -46,13 +46,20 @@ from tubefly.control.sliding import (
     sliding_variable,
     tracking_error,
 )
+from tubefly.errors import ConfigError
 from tubefly.params import NominalVehicle
 from tubefly.types import GRAVITY_MPS2, Reference, State
+
+GT0 = {"gt": 0.0}  # field metadata read by the factory's validation: value > 0
+GE0 = {"ge": 0.0}  # value >= 0
 
 
 @dataclass(frozen=True)
 class CascGains:
     """CASC design parameters (paper symbols where they exist).
+
+    Build validated ones through ``tubefly.control.factory.make_flight_controller``
+    (lists and scalars are coerced there; per-axis fields accept one number for all).
 
     lam: lambda (3), 1/s: 3, the authors' value (RTIP.md).  K: robustness gain (5), m/s^2,
     per axis: the uncertainty budget D + F + eta = 2.5 (the paper's crosswind bound) +
@@ -67,21 +74,49 @@ class CascGains:
     drag_bounds_per_m: projection bounds of the drag estimate.
     beta_min: lower bound of b * b_inv_hat used by the moving-layer gain (not in paper).
     prediction_filter_s: time constant of the prediction-error filter (not in paper).
+    esc_time_constant_s: the actuator lag CASC assumes, s (not in paper): the thrust
+    follows the command through a first-order lag of this time constant (the ESC and
+    rotor for throttles; whatever lies behind a wrench command otherwise; 0: none).
     """
 
-    lam: np.ndarray = field(default_factory=lambda: np.full(3, 3.0))
-    K: np.ndarray = field(default_factory=lambda: np.full(3, 3.2))
-    phi: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))
-    phi_rate_max: float = 0.6
-    gamma_b: float = 5e-3
-    gamma_pb: float = 0.03
-    gamma_c: float = 1e-3
-    gamma_pc: float = 2e-3
-    b_inv_bounds_ratio: tuple[float, float] = (0.5, 2.5)
-    drag_bounds_per_m: tuple[float, float] = (0.0, 0.5)
-    beta_min: float = 0.5
-    prediction_filter_s: float = 0.05
-    esc_time_constant_s: float = 0.025
+    lam: np.ndarray = field(default_factory=lambda: np.full(3, 3.0), metadata=GT0)
+    K: np.ndarray = field(default_factory=lambda: np.full(3, 3.2), metadata=GT0)
+    phi: np.ndarray = field(default_factory=lambda: np.full(3, 0.5), metadata=GT0)
+    phi_rate_max: float = field(default=0.6, metadata=GT0)
+    gamma_b: float = field(default=5e-3, metadata=GE0)
+    gamma_pb: float = field(default=0.03, metadata=GE0)
+    gamma_c: float = field(default=1e-3, metadata=GE0)
+    gamma_pc: float = field(default=2e-3, metadata=GE0)
+    b_inv_bounds_ratio: tuple[float, float] = field(default=(0.5, 2.5), metadata=GT0)
+    drag_bounds_per_m: tuple[float, float] = field(default=(0.0, 0.5), metadata=GE0)
+    beta_min: float = field(default=0.5, metadata=GT0)
+    prediction_filter_s: float = field(default=0.05, metadata=GE0)
+    esc_time_constant_s: float = field(default=0.025, metadata=GE0)
+
+    def check(self, prefix: str = "gains") -> None:
+        """Refuse inconsistent combinations with a one-line :class:`ConfigError`."""
+        lo, hi = self.b_inv_bounds_ratio
+        if not lo <= 1.0 <= hi:
+            raise ConfigError(
+                f"{prefix}.b_inv_bounds_ratio: must hold the nominal value, lo <= 1 <= hi "
+                f"(got ({lo:g}, {hi:g}))"
+            )
+        lo, hi = self.drag_bounds_per_m
+        if lo > hi:
+            raise ConfigError(
+                f"{prefix}.drag_bounds_per_m: lo must be <= hi (got ({lo:g}, {hi:g}))"
+            )
+        if self.beta_min > 1.0:
+            raise ConfigError(
+                f"{prefix}.beta_min: a lower bound of b * b_inv_hat, must be in (0, 1] "
+                f"(got {self.beta_min:g})"
+            )
+
+    def fastest_pole_radps(self) -> tuple[str, float]:
+        """(name, rad/s) of the fastest closed-loop pole: lambda or K/Phi (boundary layer)."""
+        poles = {"lam": float(np.max(self.lam)), "K/phi": float(np.max(self.K / self.phi))}
+        name = max(poles, key=poles.__getitem__)
+        return name, poles[name]
 
 
 # The controller state is one flat vector (estimates, filters, boundary layer), passed in
@@ -193,14 +228,26 @@ class CascPositionLoop:
     """CASC position loop; implements the :class:`~tubefly.control.stack.PositionLoop` contract.
 
     A thin wrapper of the pure :func:`casc_step`: it keeps the state vector between calls.
+    ``thrust_per_command_N`` is the nominal force of one rotor per unit of its command
+    (``NominalVehicle.command_map``; default: the throttle map), so that b^-1 is in
+    command units per m/s^2.
     """
 
     name = "casc"
 
-    def __init__(self, nominal: NominalVehicle, gains: CascGains | None = None) -> None:
+    def __init__(
+        self,
+        nominal: NominalVehicle,
+        gains: CascGains | None = None,
+        *,
+        thrust_per_command_N: float | None = None,
+    ) -> None:
         self.gains = g = gains or CascGains()
         self.mass = nominal.mass_kg
-        self.b_inv_nominal = nominal.mass_kg / (4.0 * nominal.thrust_per_throttle_N)
+        if thrust_per_command_N is None:
+            thrust_per_command_N = nominal.command_map("throttles")[0]
+        self.thrust_per_command_N = float(thrust_per_command_N)
+        self.b_inv_nominal = nominal.mass_kg / (4.0 * self.thrust_per_command_N)
         self.drag_nominal = np.asarray(nominal.drag_coefficient_per_m, dtype=float)
         lo, hi = g.b_inv_bounds_ratio
         b_lo, b_hi = lo * self.b_inv_nominal, hi * self.b_inv_nominal
@@ -214,6 +261,16 @@ class CascPositionLoop:
         self._filters = np.array([g.prediction_filter_s, g.esc_time_constant_s])
         self._lam = np.asarray(g.lam, dtype=float)
         self._K = np.asarray(g.K, dtype=float)
+        self.state = np.zeros(N_CASC_STATE)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state at construction.
+
+        Nominal estimates, filters cleared, Phi (and the Phi asked for by ``set_phi``)
+        back to the gains' value.
+        """
+        g = self.gains
         self.state = np.zeros(N_CASC_STATE)
         self.state[B_INV] = self.b_inv_nominal
         self.state[PHI] = g.phi
@@ -256,19 +313,35 @@ class CascPositionLoop:
 
     @property
     def thrust_per_throttle_hat(self) -> float:
-        """The rotor thrust map the mixer uses, N per unit throttle per rotor."""
+        """The rotor thrust map the mixer uses, N per unit command (throttle) per rotor."""
         return self.mass / (4.0 * self.b_inv_hat)
+
+    @property
+    def thrust_gain_ratio_hat(self) -> float:
+        """Estimated true thrust gain relative to the nominal one, b_hat / b_nominal.
+
+        0.8 once CASC has learnt a vehicle that makes 20 % less thrust than nominal; the
+        command is then scaled by its inverse (1.25).
+        """
+        return self.b_inv_nominal / self.b_inv_hat
 
     def step(
         self, t_s: float, est: State, ref: Reference, dt_s: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Eq. (13) and the composite laws (14)-(16); returns (a, a_dot, a_ddot, k_hat)."""
+        """Eq. (13) and the composite laws (14)-(16); returns (a, a_dot, a_ddot, k_hat).
+
+        ``dt_s = 0`` marks the first call (filters initialised). ``est.acceleration``
+        None is read as zeros here (the flight controller estimates it instead).
+        """
+        acceleration = est.acceleration
+        if acceleration is None:
+            acceleration = np.zeros(3)
         a, self.state = casc_step(
             self.state,
             est.position,
             est.velocity,
             est.quat,
-            est.acceleration,
+            acceleration,
             ref.position,
             ref.velocity,
             ref.acceleration,

@@ -18,14 +18,32 @@ from numba import njit
 from tubefly.types import GRAVITY_MPS2
 
 
+def pd_poles_radps(kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    """|roots| of s^2 + kd s + kp per axis, rad/s: the closed-loop poles of a PD loop."""
+    kp, kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+    disc = np.sqrt((kd * kd - 4.0 * kp).astype(complex))
+    return np.maximum(np.abs((-kd + disc) / 2.0), np.abs((-kd - disc) / 2.0))
+
+
 @dataclass(frozen=True)
 class PidGains:
-    """Per-axis (x, y, z) gains: kp 1/s^2, kd 1/s, ki 1/s^3; integral clamp in m/s^2."""
+    """Per-axis (x, y, z) gains: kp 1/s^2, kd 1/s, ki 1/s^3; integral clamp in m/s^2.
 
-    kp: np.ndarray = field(default_factory=lambda: np.array([6.0, 6.0, 7.0]))
-    kd: np.ndarray = field(default_factory=lambda: np.array([4.5, 4.5, 5.0]))
-    ki: np.ndarray = field(default_factory=lambda: np.array([0.5, 0.5, 1.0]))
-    integral_accel_limit_mps2: float = 3.0
+    Not in paper (the lab's standard gains, see the module docstring). Validated (and
+    coerced from lists or one number) by ``make_flight_controller``.
+    """
+
+    kp: np.ndarray = field(default_factory=lambda: np.array([6.0, 6.0, 7.0]), metadata={"gt": 0})
+    kd: np.ndarray = field(default_factory=lambda: np.array([4.5, 4.5, 5.0]), metadata={"gt": 0})
+    ki: np.ndarray = field(default_factory=lambda: np.array([0.5, 0.5, 1.0]), metadata={"ge": 0})
+    integral_accel_limit_mps2: float = field(default=3.0, metadata={"ge": 0})
+
+    def check(self, prefix: str = "gains") -> None:
+        """No combination of valid values is refused."""
+
+    def fastest_pole_radps(self) -> tuple[str, float]:
+        """(name, rad/s) of the fastest closed-loop pole of the PD part."""
+        return "kp/kd", float(np.max(pd_poles_radps(self.kp, self.kd)))
 
 
 @njit(cache=True)

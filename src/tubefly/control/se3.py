@@ -20,19 +20,42 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from tubefly.control.pid import pd_poles_radps
 from tubefly.params import NominalVehicle
 from tubefly.rotation import quat_to_rotmat
 from tubefly.types import GRAVITY_MPS2, Reference, State
 
+GT0 = {"gt": 0.0}  # field metadata read by the factory's validation: value > 0
+
 
 @dataclass(frozen=True)
 class Se3Gains:
-    """k_x (1/s^2), k_v (1/s) per world axis; attitude gains as multiples of J (1/s^2, 1/s)."""
+    """k_x (1/s^2), k_v (1/s) per world axis; attitude gains as multiples of J (1/s^2, 1/s).
 
-    k_x: np.ndarray = field(default_factory=lambda: np.array([6.0, 6.0, 7.0]))
-    k_v: np.ndarray = field(default_factory=lambda: np.array([4.5, 4.5, 5.0]))
-    k_R_per_J: np.ndarray = field(default_factory=lambda: np.array([450.0, 450.0, 32.0]))
-    k_W_per_J: np.ndarray = field(default_factory=lambda: np.array([45.0, 45.0, 12.0]))
+    Lee et al.'s k_x, k_v, k_R, k_W (k_R = k_R_per_J * J_ii, k_W = k_W_per_J * J_ii per body
+    axis). Validated (and coerced) by ``make_flight_controller``.
+    """
+
+    k_x: np.ndarray = field(default_factory=lambda: np.array([6.0, 6.0, 7.0]), metadata=GT0)
+    k_v: np.ndarray = field(default_factory=lambda: np.array([4.5, 4.5, 5.0]), metadata=GT0)
+    k_R_per_J: np.ndarray = field(
+        default_factory=lambda: np.array([450.0, 450.0, 32.0]), metadata=GT0
+    )
+    k_W_per_J: np.ndarray = field(
+        default_factory=lambda: np.array([45.0, 45.0, 12.0]), metadata=GT0
+    )
+
+    def check(self, prefix: str = "gains") -> None:
+        """No combination of valid values is refused."""
+
+    def fastest_pole_radps(self) -> tuple[str, float]:
+        """(name, rad/s) of the fastest closed-loop pole, position or attitude."""
+        poles = {
+            "k_x/k_v": float(np.max(pd_poles_radps(self.k_x, self.k_v))),
+            "k_R_per_J/k_W_per_J": float(np.max(pd_poles_radps(self.k_R_per_J, self.k_W_per_J))),
+        }
+        name = max(poles, key=poles.__getitem__)
+        return name, poles[name]
 
 
 @njit(cache=True)
@@ -86,9 +109,18 @@ class Se3PositionLoop:
     name = "se3"
     attitude_law = "geometric"
 
-    def __init__(self, nominal: NominalVehicle, gains: Se3Gains | None = None) -> None:
+    def __init__(
+        self,
+        nominal: NominalVehicle,
+        gains: Se3Gains | None = None,
+        *,
+        thrust_per_command_N: float | None = None,
+    ) -> None:
         self.gains = gains or Se3Gains()
-        self.k_hat = nominal.thrust_per_throttle_N
+        if thrust_per_command_N is None:
+            thrust_per_command_N = nominal.command_map("throttles")[0]
+        self.thrust_per_command_N = float(thrust_per_command_N)
+        self.k_hat = self.thrust_per_command_N
         J = np.diag(nominal.inertia)
         self.k_R = self.gains.k_R_per_J * J
         self.k_W = self.gains.k_W_per_J * J
@@ -102,6 +134,9 @@ class Se3PositionLoop:
         a = a + ref.acceleration
         a[2] += GRAVITY_MPS2
         return a, ref.jerk, ref.snap, self.k_hat
+
+    def reset(self) -> None:
+        """Nothing to reset: the law has no internal state."""
 
     def bound_m(self) -> np.ndarray | None:
         """No tube."""

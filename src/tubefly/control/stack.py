@@ -2,31 +2,54 @@
 
 :class:`FlightController` is built from *nominal* vehicle parameters only and has no
 dependency on tubefly's simulator: feed it time, an estimated state, a reference (flat
-outputs) and optionally an IMU sample, and it returns motor throttles with the collective
-thrust and body moments it asked for. Units SI, frames and quaternion convention as in
-:mod:`tubefly.types` (world z up, body z along thrust, Hamilton [w, x, y, z] body->world).
+outputs) and optionally an IMU sample, and it returns the command for the vehicle's
+actuator (:class:`~tubefly.types.ActuatorMode`: throttles, rotor thrusts or a wrench),
+with the thrust-gain estimate of an adaptive position loop applied in every mode.
+Units SI, frames and quaternion convention as in :mod:`tubefly.types` (world z up, body
+z along thrust, Hamilton scalar-first ``[w, x, y, z]`` body -> world); conversions to
+other conventions are in :mod:`tubefly.conventions`.
+
+Inputs are checked at this boundary (:func:`checked_state`, :func:`checked_reference`):
+lists and integers are welcome (coerced to float64 arrays), a wrong shape or a non-unit
+quaternion is refused with :class:`ControllerInputError`, and so is time that does not
+increase. Non-finite values are let through: they make a NaN command, never a hidden one.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+from numba.core.errors import TypingError
 
 from tubefly.control.attitude import attitude_sliding_control
 from tubefly.control.flatness import flat_attitude
-from tubefly.control.mixer import allocation_matrix, mix
+from tubefly.control.mixer import allocation_matrix, commanded_wrench, mix
 from tubefly.control.pid import PidGains, pid_position
 from tubefly.control.se3 import geometric_attitude_control
+from tubefly.errors import ConfigError
 from tubefly.params import NominalVehicle
-from tubefly.rotation import rotate
-from tubefly.types import Command, ImuSample, Reference, State
+from tubefly.rotation import quat_to_rotmat, rotate
+from tubefly.types import ActuatorMode, Command, ImuSample, Reference, State
+
+QUAT_NORM_TOLERANCE = 1e-3
+"""Largest accepted | |q| - 1 | of an input quaternion."""
+
+
+class ControllerInputError(ValueError):
+    """An input of :meth:`FlightController.update` is refused (shape, quaternion, time).
+
+    The message is one line that names the input and says what is expected.
+    """
 
 
 @dataclass(frozen=True)
 class AttitudeGains:
     """Sliding attitude loop, per body axis (roll, pitch, yaw). Not in paper.
+
+    Validated (and coerced from lists or one number) by ``make_flight_controller``.
 
     lam: Lambda_a, 1/s; gain: K_a, rad/s^2; phi: Phi_a, rad/s. Small-error closed-loop
     poles at -lam and -gain/phi: roll and pitch at 15 and 30 rad/s, yaw at 4 and 8 rad/s.
@@ -38,9 +61,40 @@ class AttitudeGains:
     error by under 1 cm.
     """
 
-    lam: np.ndarray = field(default_factory=lambda: np.array([15.0, 15.0, 4.0]))
-    gain: np.ndarray = field(default_factory=lambda: np.array([150.0, 150.0, 16.0]))
-    phi: np.ndarray = field(default_factory=lambda: np.array([5.0, 5.0, 2.0]))
+    lam: np.ndarray = field(
+        default_factory=lambda: np.array([15.0, 15.0, 4.0]), metadata={"gt": 0.0}
+    )
+    gain: np.ndarray = field(
+        default_factory=lambda: np.array([150.0, 150.0, 16.0]), metadata={"gt": 0.0}
+    )
+    phi: np.ndarray = field(default_factory=lambda: np.array([5.0, 5.0, 2.0]), metadata={"gt": 0.0})
+
+    def check(self, prefix: str = "gains.attitude") -> None:
+        """No combination of valid values is refused."""
+
+    def fastest_pole_radps(self) -> tuple[str, float]:
+        """(name, rad/s) of the fastest small-error pole: Lambda_a or K_a/Phi_a."""
+        poles = {"lam": float(np.max(self.lam)), "gain/phi": float(np.max(self.gain / self.phi))}
+        name = max(poles, key=poles.__getitem__)
+        return name, poles[name]
+
+
+@dataclass(frozen=True)
+class FlightGains:
+    """Every gain and assumption of a flight controller, typed.
+
+    position: the position loop's gains (``CascGains``, ``PidGains`` or ``Se3Gains``, the
+    one of the controller's kind; None: its defaults).  attitude: the sliding attitude
+    loop's (None: defaults; SE(3) brings its own, set in ``Se3Gains``).
+    acceleration_filter_s: time constant, s, of the low-pass on the finite difference of
+    velocity that stands in for a missing ``State.acceleration`` (not in paper; 0: the
+    plain difference, which CASC's prediction filter then smooths together with its
+    input, keeping the prediction model exact).
+    """
+
+    position: Any = None
+    attitude: AttitudeGains | None = None
+    acceleration_filter_s: float = 0.0
 
 
 class PositionLoop(Protocol):
@@ -48,12 +102,16 @@ class PositionLoop(Protocol):
 
     ``step`` returns the desired specific thrust a (3,) m/s^2 in W with its first two
     time derivatives (feedforward for the attitude's rate and angular acceleration), and
-    the thrust map it currently believes: k_hat, N per unit throttle per rotor.
-    ``bound_m`` is the per-axis tracking-error bound Phi/lambda it guarantees (None if it
-    has no tube); ``set_phi`` accepts a new boundary-layer thickness at run time.
+    the thrust map it currently believes: k_hat, N per unit command per rotor (the
+    command of ``NominalVehicle.command_map``; ``thrust_per_command_N`` is its nominal
+    value). ``dt_s`` is > 0 except on the first call after construction or ``reset``
+    (0). ``bound_m`` is the per-axis tracking-error bound Phi/lambda it guarantees (None
+    if it has no tube); ``set_phi`` accepts a new boundary-layer thickness at run time;
+    ``reset`` returns it to its state at construction.
     """
 
     name: str
+    thrust_per_command_N: float
 
     def step(
         self, t_s: float, est: State, ref: Reference, dt_s: float
@@ -66,6 +124,9 @@ class PositionLoop(Protocol):
     def set_phi(self, phi: np.ndarray) -> None:
         """Set the boundary-layer thickness (per axis)."""
 
+    def reset(self) -> None:
+        """Back to the state at construction (estimates, integrators, filters)."""
+
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Named internal signals to log; names end with their unit."""
 
@@ -74,11 +135,23 @@ class PidPositionLoop:
     """The paper's PID baseline: nominal thrust map, no drag model, no tube."""
 
     def __init__(
-        self, nominal: NominalVehicle, gains: PidGains | None = None, name: str = "pid"
+        self,
+        nominal: NominalVehicle,
+        gains: PidGains | None = None,
+        name: str = "pid",
+        *,
+        thrust_per_command_N: float | None = None,
     ) -> None:
         self.name = name
         self.gains = gains or PidGains()
-        self.k_hat = nominal.thrust_per_throttle_N
+        if thrust_per_command_N is None:
+            thrust_per_command_N = nominal.command_map("throttles")[0]
+        self.thrust_per_command_N = float(thrust_per_command_N)
+        self.k_hat = self.thrust_per_command_N
+        self.integral = np.zeros(3)
+
+    def reset(self) -> None:
+        """Integrator back to zero."""
         self.integral = np.zeros(3)
 
     def step(
@@ -113,13 +186,150 @@ class PidPositionLoop:
         return {"pid_integral_m_s": self.integral.copy()}
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _vector(name: str, value: Any, n: int) -> np.ndarray:
+    """``value`` as a float64 array of shape (n,), or a one-line ControllerInputError."""
+    if (
+        type(value) is np.ndarray
+        and value.dtype is _F64
+        and value.shape == (n,)
+        and value.flags.c_contiguous
+    ):
+        return value  # already right: no copy
+    try:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ControllerInputError(
+            f"{name}: expected {n} numbers (got {type(value).__name__} {value!r:.60})"
+        ) from None
+    if arr.shape != (n,):
+        raise ControllerInputError(
+            f"{name}: expected shape ({n},) (got shape {arr.shape}: {value!r:.60})"
+        )
+    return arr
+
+
+def _scalar(name: str, value: Any) -> float:
+    """``value`` as a float, or a one-line ControllerInputError."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ControllerInputError(
+            f"{name}: expected a number (got {type(value).__name__} {value!r:.60})"
+        ) from None
+
+
+def checked_quaternion(name: str, value: Any) -> np.ndarray:
+    """A (4,) float64 unit quaternion, Hamilton, scalar first ``[w, x, y, z]``.
+
+    Refused (:class:`ControllerInputError`) if its norm is off 1 by more than
+    ``QUAT_NORM_TOLERANCE``; not renormalised (a NaN quaternion passes, to be seen).
+    """
+    q = _vector(name, value, 4)
+    norm = math.sqrt(float(q @ q))
+    if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+        raise ControllerInputError(
+            f"{name}: not a unit quaternion (norm {norm:.6g}); tubefly takes Hamilton "
+            "quaternions, scalar first [w, x, y, z], body -> world (convert a scalar-last "
+            "[x, y, z, w] one with tubefly.conventions.xyzw_to_wxyz)"
+        )
+    return q
+
+
+def checked_state(est: State) -> State:
+    """The state with every field a float64 array of its shape (acceleration may be None).
+
+    position, velocity, omega (3,); quat (4,) unit, scalar first. Raises
+    :class:`ControllerInputError` with the field's name.
+    """
+    if not isinstance(est, State):
+        raise ControllerInputError(
+            f"state: expected a tubefly.types.State (got {type(est).__name__})"
+        )
+    acc = est.acceleration
+    p = _vector("state.position", est.position, 3)
+    v = _vector("state.velocity", est.velocity, 3)
+    q = checked_quaternion("state.quat", est.quat)
+    w = _vector("state.omega", est.omega, 3)
+    a = None if acc is None else _vector("state.acceleration", acc, 3)
+    if p is est.position and v is est.velocity and q is est.quat and w is est.omega and a is acc:
+        return est
+    return State(position=p, velocity=v, quat=q, omega=w, acceleration=a)
+
+
+def checked_reference(ref: Reference) -> Reference:
+    """The reference with (3,) float64 arrays and float yaw, yaw rate (one-line errors)."""
+    if not isinstance(ref, Reference):
+        raise ControllerInputError(
+            f"reference: expected a tubefly.types.Reference (got {type(ref).__name__})"
+        )
+    fields = (
+        _vector("reference.position", ref.position, 3),
+        _vector("reference.velocity", ref.velocity, 3),
+        _vector("reference.acceleration", ref.acceleration, 3),
+        _vector("reference.jerk", ref.jerk, 3),
+        _vector("reference.snap", ref.snap, 3),
+    )
+    yaw, yaw_rate = ref.yaw, ref.yaw_rate
+    if type(yaw) is not float or type(yaw_rate) is not float:
+        yaw, yaw_rate = _scalar("reference.yaw", yaw), _scalar("reference.yaw_rate", yaw_rate)
+    given = (ref.position, ref.velocity, ref.acceleration, ref.jerk, ref.snap)
+    if all(a is b for a, b in zip(fields, given, strict=True)) and yaw is ref.yaw:
+        if yaw_rate is ref.yaw_rate:
+            return ref
+    return Reference(*fields, yaw=yaw, yaw_rate=yaw_rate)
+
+
+class AccelerationEstimate:
+    """Linear acceleration (3,) m/s^2, W, from successive velocities (not in paper).
+
+    A finite difference ``(v_k - v_{k-1}) / dt`` through a first-order low-pass of time
+    constant ``filter_s`` (0: none). Zero until two velocities have been seen.
+    """
+
+    def __init__(self, filter_s: float = 0.0) -> None:
+        self.filter_s = float(filter_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: the next estimate is zero."""
+        self._v_prev: np.ndarray | None = None
+        self._a = np.zeros(3)
+
+    def update(self, velocity: np.ndarray, dt_s: float) -> np.ndarray:
+        """The estimate after the velocity (3,) m/s, W, measured dt_s (> 0) after the last."""
+        if self._v_prev is not None and dt_s > 0.0:
+            raw = (velocity - self._v_prev) / dt_s
+            self._a = self._a + (dt_s / (self.filter_s + dt_s)) * (raw - self._a)
+        self._v_prev = velocity.copy()
+        return self._a.copy()
+
+    def observe(self, velocity: np.ndarray) -> None:
+        """Remember a velocity (3,) m/s without estimating (the acceleration was given)."""
+        self._v_prev = velocity.copy()
+
+
 class FlightController:
     """Position loop + attitude loop + mixer, from nominal parameters only.
 
     The attitude loop is the quaternion sliding controller, except for a position loop
     whose ``attitude_law`` is ``"geometric"`` (SE(3)), which flies Lee et al.'s own.
 
-    ``update(t, est, ref, imu)`` returns a :class:`Command`; call it at a fixed rate.
+    ``update(t, est, ref, imu)`` returns a :class:`Command` for the actuator ``output``;
+    call it at about ``rate_hz`` (the loops integrate with the measured time step; the
+    rate only checks the gains, see ``make_flight_controller``). Time must increase from
+    call to call: a repeated or earlier time is refused with
+    :class:`ControllerInputError` (after an environment reset, call :meth:`reset`).
+    When ``est.acceleration`` is None the acceleration CASC needs is estimated inside
+    (:class:`AccelerationEstimate`, a finite difference of the velocity).
+
+    Which quantity adapts: the position loop's estimate of the thrust gain b (CASC's
+    b^-1, one scalar). The mixer divides the physical rotor forces it wants by the
+    estimated map k_hat = k_nominal * b_hat / b_nominal, so every command (throttles,
+    rotor thrusts, the wrench's thrust and moments) is the physical need scaled by
+    b_inv_hat / b_inv_nominal: what must be asked of a vehicle whose real gain is b.
     """
 
     def __init__(
@@ -127,36 +337,115 @@ class FlightController:
         nominal: NominalVehicle,
         position_loop: PositionLoop,
         attitude_gains: AttitudeGains | None = None,
+        *,
+        output: ActuatorMode | str = ActuatorMode.THROTTLES,
+        rate_hz: float = 500.0,
+        acceleration_filter_s: float = 0.0,
     ) -> None:
         self.nominal = nominal
         self.position_loop = position_loop
         self.attitude_gains = attitude_gains or AttitudeGains()
-        self._alloc_inv = np.linalg.inv(
-            allocation_matrix(nominal.arm_length_m, nominal.yaw_torque_coefficient_m)
-        )
+        try:
+            self.output = ActuatorMode(output)
+        except ValueError:
+            allowed = ", ".join(m.value for m in ActuatorMode)
+            raise ConfigError(
+                f"output: unknown actuator mode {output!r} (allowed: {allowed})"
+            ) from None
+        self.rate_hz = float(rate_hz)
+        self._k_nominal, self._u_max = nominal.command_map(self.output.value)
+        loop_k = getattr(position_loop, "thrust_per_command_N", None)
+        if loop_k is not None and loop_k != self._k_nominal:
+            raise ConfigError(
+                f"output: the position loop was built for {loop_k:g} N per unit command, "
+                f"output {self.output.value!r} uses {self._k_nominal:g} (build both with "
+                "make_flight_controller)"
+            )
+        self._alloc = allocation_matrix(nominal.arm_length_m, nominal.yaw_torque_coefficient_m)
+        self._alloc_inv = np.linalg.inv(self._alloc)
         self._inertia = nominal.inertia.copy()
-        self._last_t: float | None = None
+        self._acceleration = AccelerationEstimate(acceleration_filter_s)
         # Lee et al.'s SE(3) controller brings its own attitude law; the others share ours
         if getattr(position_loop, "attitude_law", "sliding") == "geometric":
             self._geometric = (position_loop.k_R, position_loop.k_W)
         else:
             self._geometric = None
+        self._reset_own_state()
+
+    def _reset_own_state(self) -> None:
+        self._last_t: float | None = None
         self.last_thrust_per_throttle = float("nan")
         self.last_attitude_sliding = np.zeros(3)
         self.last_quat_desired = np.array([1.0, 0.0, 0.0, 0.0])
+        self.last_omega_desired = np.zeros(3)
+        self._last_quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self._last_omega = np.zeros(3)
+        self.last_acceleration = np.zeros(3)
+        self.last_specific_thrust = np.zeros(3)
 
     @property
     def name(self) -> str:
         """Name of the position loop."""
         return self.position_loop.name
 
+    @property
+    def period_s(self) -> float:
+        """The control period the gains were checked for, s (1 / rate_hz)."""
+        return 1.0 / self.rate_hz
+
+    def reset(self) -> None:
+        """Back to the state at construction.
+
+        Estimates, integrators, filters, the Phi asked for by ``set_phi``, the
+        acceleration estimate and the clock all restart.
+
+        After ``reset`` the same inputs give the same commands as a fresh controller.
+        """
+        self.position_loop.reset()
+        self._acceleration.reset()
+        self._reset_own_state()
+
+    def _checked_time(self, t_s: float) -> float:
+        t = _scalar("t_s", t_s)
+        if not math.isfinite(t):
+            raise ControllerInputError(f"t_s: time must be finite (got {t!r})")
+        last = self._last_t
+        if last is not None and not t > last:
+            raise ControllerInputError(
+                f"t_s: time {t!r} s does not come after the previous call's {last!r} s "
+                "(time must increase; after an environment reset, call reset())"
+            )
+        return t
+
     def update(
         self, t_s: float, est: State, ref: Reference, imu: ImuSample | None = None
     ) -> Command:
-        """One control step: throttles (4,) in [0, 1] for the estimated state and reference."""
-        dt = 0.0 if self._last_t is None else t_s - self._last_t
-        self._last_t = t_s
-        a, a_dot, a_ddot, k_hat = self.position_loop.step(t_s, est, ref, dt)
+        """One control step: the command for the estimated state and the reference.
+
+        t_s: s, strictly after the previous call's.  est: the state estimate (lists and
+        ints welcome; quaternion scalar first, unit within 1e-3; acceleration optional).
+        ref: the flat outputs.  imu: unused (accepted for estimators that pass it).
+        """
+        t = self._checked_time(t_s)
+        est = checked_state(est)
+        ref = checked_reference(ref)
+        dt = 0.0 if self._last_t is None else t - self._last_t
+        self._last_t = t
+        if est.acceleration is None:
+            acc_estimate = self._acceleration.update(est.velocity, dt)
+            est = State(est.position, est.velocity, est.quat, est.omega, acc_estimate)
+        else:
+            self._acceleration.observe(est.velocity)
+        try:
+            return self._step(t, est, ref, dt)
+        except TypingError as err:  # inputs are checked above: this is a bug, say so briefly
+            first = str(err).strip().splitlines()[0]
+            raise ControllerInputError(
+                f"FlightController.update: the compiled core refused an input ({first})"
+            ) from None
+
+    def _step(self, t: float, est: State, ref: Reference, dt: float) -> Command:
+        a, a_dot, a_ddot, k_hat = self.position_loop.step(t, est, ref, dt)
         q_d, w_d, alpha_d = flat_attitude(a, a_dot, a_ddot, ref.yaw, ref.yaw_rate)
         if self._geometric is not None:
             k_R, k_W = self._geometric
@@ -173,16 +462,68 @@ class FlightController:
         thrust = max(float(np.dot(a, z_body)), 0.0) * self.nominal.mass_kg
         if not np.isfinite(a).all():
             thrust = float("nan")
-        throttles = mix(thrust, moment, self._alloc_inv, k_hat)
+        # rotor commands under the estimated map k_hat (the thrust-gain estimate)
+        u = mix(thrust, moment, self._alloc_inv, k_hat, self._u_max)
         self.last_attitude_sliding = s_att
         self.last_quat_desired = q_d
+        self.last_omega_desired = w_d
         self.last_thrust_per_throttle = k_hat
-        return Command(throttles=throttles, thrust_N=thrust, moment_Nm=moment)
+        self.last_acceleration = est.acceleration
+        self.last_specific_thrust = a
+        self._last_quat = est.quat
+        self._last_omega = est.omega
+        rotor_thrusts, thrust_cmd, moment_cmd = commanded_wrench(u, self._k_nominal, self._alloc)
+        throttles = u if self.output is ActuatorMode.THROTTLES else np.full(4, np.nan)
+        return Command(
+            throttles=throttles,
+            thrust_N=thrust_cmd,
+            moment_Nm=moment_cmd,
+            rotor_thrusts_N=rotor_thrusts,
+            output=self.output,
+            thrust_desired_N=thrust,
+            moment_desired_Nm=moment,
+        )
+
+    @property
+    def last_rate_command(self) -> np.ndarray:
+        """Body rate (3,) rad/s, B, the attitude loop steers toward (RotorPy's cmd_w).
+
+        Sliding law: omega_r = omega - s_a (the rate on the sliding surface s_a = 0, i.e.
+        the desired rate plus 2 Lambda_a times the attitude error). SE(3): the desired
+        rate in the body frame minus (k_R / k_W) e_R.
+        """
+        if self._geometric is None:
+            return self._last_omega - self.last_attitude_sliding
+        k_R, k_W = self._geometric
+        R = quat_to_rotmat(self._last_quat)
+        Rd = quat_to_rotmat(self.last_quat_desired)
+        return R.T @ Rd @ self.last_omega_desired - (k_R / k_W) * self.last_attitude_sliding
+
+    @property
+    def thrust_gain_ratio_hat(self) -> float:
+        """Estimated true thrust gain over the nominal one (1 for a non-adaptive loop).
+
+        0.8 once CASC has learnt a vehicle that makes 20 % less thrust than nominal; the
+        commands are then 1/0.8 = 1.25 times the physical need. NaN before the first call.
+        """
+        return self.last_thrust_per_throttle / self._k_nominal
 
     def bound_m(self) -> np.ndarray | None:
         """Tracking-error bound Phi/lambda per axis (m) the position loop guarantees."""
         return self.position_loop.bound_m()
 
-    def set_phi(self, phi: np.ndarray) -> None:
-        """New boundary-layer thickness for the position loop (tube interface)."""
+    def set_phi(self, phi: np.ndarray | float) -> None:
+        """New boundary-layer thickness (m/s, one or per axis) for the position loop.
+
+        Refused (:class:`ControllerInputError`) unless every value is finite and > 0.
+        """
+        arr = np.asarray(phi, dtype=float)
+        if not (np.all(np.isfinite(arr)) and np.all(arr > 0.0)) or arr.size not in (1, 3):
+            raise ControllerInputError(
+                f"phi: expected one or 3 finite values > 0, m/s (got {phi!r:.60})"
+            )
         self.position_loop.set_phi(phi)
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """The position loop's named internal signals (names end with their unit)."""
+        return self.position_loop.diagnostics()
