@@ -15,10 +15,14 @@ from tubefly.bench.synthetic import fly_synthetic, random_forest, synthetic_pole
 from tubefly.config import validated
 from tubefly.errors import ConfigError
 from tubefly.planning.candidates import direction_costs, goal_in_view, sample_directions
-from tubefly.planning.check import check_primitives, within_altitude_band
+from tubefly.planning.check import check_primitives
 from tubefly.planning.config import VFOV_64X48_DEG, PlannerConfig, PlannerStatus
 from tubefly.planning.memory import CloudMemory, brute_force_distance
-from tubefly.planning.primitives import Primitive, velocity_change_segments
+from tubefly.planning.primitives import (
+    Primitive,
+    stopping_distance_along,
+    velocity_change_segments,
+)
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.yaw import yaw_segment
 from tubefly.rotation import quat_from_yaw
@@ -82,12 +86,7 @@ def certified_clearance(pl: RtipPlanner, report, k: int) -> tuple[float, float]:
 def test_config_defaults_are_rtip_md() -> None:
     c = PlannerConfig()
     assert (c.v_max_mps, c.j_max_mps3, c.a_max_mps2, c.a_stop_mps2) == (5.0, 10.0, 8.0, 8.0)
-    assert (c.sensor_range_m, c.hfov_deg, c.safe_distance_m, c.mem_distance_m) == (
-        6.0,
-        60.0,
-        3.0,
-        2.9,
-    )
+    assert (c.sensor_range_m, c.hfov_deg, c.mem_distance_m) == (6.0, 60.0, 2.9)
     assert c.vfov_deg == pytest.approx(46.83, abs=0.01) and c.vfov_deg == VFOV_64X48_DEG
     assert (c.z_min_m, c.z_max_m, c.goal_radius_m, c.knn_k, c.memory_clouds) == (
         0.2,
@@ -260,21 +259,56 @@ def test_unobserved_space_is_not_free() -> None:
     assert res.free.all()
 
 
-def test_altitude_band_rejects_climbing_and_diving_candidates() -> None:
+def test_fence_cuts_climbing_and_diving_candidates_at_the_band() -> None:
     dirs = np.array([[1.0, 0.0, 0.0], [0.9, 0.0, 0.43], [0.9, 0.0, -0.43]])
     dirs /= np.linalg.norm(dirs, axis=1)[:, None]
     seg = velocity_change_segments(
         CRUISE, np.array([5.0, 0, 0]), np.zeros(3), 5.0 * dirs, limits=CFG.limits
     )
-    ok = within_altitude_band(seg, np.zeros(3), np.full(3, 1.2), CFG)
-    np.testing.assert_array_equal(ok, [True, False, False])
+    mem = CloudMemory()
+    band = (np.array([-np.inf, -np.inf, 0.5]), np.array([np.inf, np.inf, 2.0]))
+    res = check_primitives(
+        seg, np.zeros(3), mem, buffer_m=BUFFER, length_m=6.0, config=CFG, fence=band
+    )
+    assert res.free[0] and not res.free[1] and not res.free[2]
+    # each is certified up to its last sample inside the band, and no further
+    t_end = res.t_end_rel
+    z_end = [seg.evaluate(t_end[i])[0][i, 2] for i in range(3)]
+    assert 0.5 <= z_end[2] < 1.5 < z_end[1] <= 2.0
     # above the band already: may not climb further, may come back down
     high = velocity_change_segments(
         np.array([0, 0, 2.3]), np.zeros(3), np.zeros(3), 5.0 * dirs, limits=CFG.limits
     )
-    np.testing.assert_array_equal(
-        within_altitude_band(high, np.zeros(3), np.full(3, 1.2), CFG), [True, False, True]
+    res = check_primitives(
+        high, np.zeros(3), mem, buffer_m=BUFFER, length_m=6.0, config=CFG, fence=band
     )
+    # level stays (no further out), climbing is cut at once, diving is certified down
+    # through the band until it leaves it below
+    np.testing.assert_array_equal(res.free, [True, False, False])
+    assert res.clear_m[1] < 0.5 < res.clear_m[2]
+
+
+def test_a_wall_of_the_fence_cuts_the_path_like_an_obstacle() -> None:
+    seg = velocity_change_segments(
+        CRUISE, np.array([5.0, 0, 0]), np.zeros(3), np.array([[5.0, 0, 0]]), limits=CFG.limits
+    )
+    box = (np.array([-10.0, -10.0, 0.0]), np.array([5.5, 10.0, 5.0]))
+    res = check_primitives(
+        seg, np.zeros(1), CloudMemory(), buffer_m=BUFFER, length_m=6.0, config=CFG, fence=box
+    )
+    assert not res.free[0] and 5.0 <= res.clear_m[0] <= 5.5
+    # the backup, a stop along it from the branch, ends short of the wall by the margin
+    t_b = res.backup_t_rel[0]
+    assert 0.0 < t_b < res.t_end_rel[0]
+    p_b = float(seg.evaluate(t_b)[0][0, 0])
+    stop = stopping_distance_along(5.0, 0.0, a_stop=CFG.a_stop_mps2, j_max=CFG.j_stop_mps3)
+    assert p_b + stop + CFG.backup_margin_m <= 5.5 + 0.05
+    # nothing to stop on: a wall nearer than the stopping distance leaves no backup
+    near = (box[0], np.array([2.0, 10.0, 5.0]))
+    res = check_primitives(
+        seg, np.zeros(1), CloudMemory(), buffer_m=BUFFER, length_m=6.0, config=CFG, fence=near
+    )
+    assert np.isnan(res.backup_t_rel[0])
 
 
 # ---------------------------------------------------------------------- planning
@@ -332,9 +366,9 @@ def test_never_selects_a_primitive_closer_than_the_buffer(
 
 
 def test_boxed_in_by_a_wall_it_stops_short_of_it() -> None:
-    """Fast into a dead end: an emergency stop brings it to rest short of the wall by
-    the buffer; at rest it turns in place to look for a way out (and may find one,
-    back the way it came)."""
+    """Fast into a dead end: the committed backup (a certified stop) brings it to rest
+    short of the wall by the buffer, with no emergency stop; at rest it turns in place
+    to look for a way out (and may find one, back the way it came)."""
     ys = np.arange(-6.0, 6.01, 0.35)
     wall_x = 12.0
     front = np.column_stack([np.full(len(ys), wall_x), ys, np.full(len(ys), 0.15)])
@@ -345,8 +379,8 @@ def test_boxed_in_by_a_wall_it_stops_short_of_it() -> None:
     poles = np.vstack([front, sides])
     pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
     fl = fly_synthetic(pl, poles, duration_s=6.0, buffer_m=BUFFER, control_hz=120)
-    assert pl.counters.emergency_stops >= 1
-    first = next(r.t_s for r in fl.reports if r.status == PlannerStatus.EMERGENCY_STOP)
+    assert pl.counters.backup_stops >= 1 and pl.counters.emergency_stops == 0
+    first = next(r.t_s for r in fl.reports if r.status == PlannerStatus.BACKUP_STOP)
     assert np.linalg.norm(fl.velocity[fl.t < first], axis=1).max() > 4.0  # flying fast
     speed = np.linalg.norm(fl.velocity, axis=1)
     rest = fl.t[(fl.t > first) & (speed < 1e-9)]

@@ -79,16 +79,34 @@ def direction_costs(
     return cost
 
 
-def build_candidates(state: np.ndarray, dirs: np.ndarray, config: PlannerConfig) -> Segments:
+def build_candidates(
+    state: np.ndarray, dirs: np.ndarray, config: PlannerConfig, *, speed_mps: float | None = None
+) -> Segments:
     """Primitives of all candidates from one start state: a batch ``(n, 3, 4)``.
 
     RTIP.md: terminal velocity ``v_f = v_max d``, each axis solved independently in closed
     form (:func:`~tubefly.planning.primitives.velocity_change_segments`). ``state`` is the
     reference ``(p, v, a)`` as a (>= 3, 3) array (m, m/s, m/s^2, W); times are relative
-    to the cycle.
+    to the cycle. ``speed_mps`` replaces ``v_max`` (the goal approach, :func:`approach_speed`).
     """
     p0, v0, a0 = state[0], state[1], state[2]
-    return velocity_change_segments(p0, v0, a0, config.v_max_mps * dirs, limits=config.limits)
+    speed = config.v_max_mps if speed_mps is None else float(speed_mps)
+    return velocity_change_segments(p0, v0, a0, speed * dirs, limits=config.limits)
+
+
+def approach_speed(goal_distance_m: float, config: PlannerConfig) -> float:
+    """Terminal speed of the candidates at ``goal_distance_m`` (m) from the goal, m/s.
+
+    Not in RTIP.md, which cruises at ``v_max`` until the goal stop: a vehicle that
+    reaches the goal's neighbourhood from the side then circles it at 5 m/s, unable to
+    turn onto it within its field of view. Here the speed follows a braking curve,
+    ``sqrt(v_creep^2 + 2 a d)`` with ``a = goal_approach_decel_mps2`` and d the distance
+    beyond half the goal radius, capped at ``v_max``: the vehicle slows toward the goal,
+    whatever side it comes from, and creeps (``goal_creep_speed_mps``) at its edge.
+    """
+    d = max(goal_distance_m - 0.5 * config.goal_radius_m, 0.0)
+    v = math.sqrt(config.goal_creep_speed_mps**2 + 2.0 * config.goal_approach_decel_mps2 * d)
+    return min(config.v_max_mps, v)
 
 
 def subset_segments(seg: Segments, idx: np.ndarray) -> Segments:

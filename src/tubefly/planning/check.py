@@ -1,7 +1,8 @@
 """Step 7 of the cycle: collision checking of primitives against the memory.
 
-Batched sphere tracing (:func:`check_primitives`) and the altitude band
-(:func:`within_altitude_band`); RTIP.md ("Collision check against the point cloud").
+Batched sphere tracing (:func:`check_primitives`), the cut at unobserved space and at
+the geofence (the altitude band among its walls), and the certified backup of each
+primitive; RTIP.md ("Collision check against the point cloud").
 """
 
 from __future__ import annotations
@@ -12,12 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from tubefly.planning.candidates import segment_positions, segment_positions_speeds
+from tubefly.planning.candidates import segment_positions_speeds
 from tubefly.planning.config import PlannerConfig
+from tubefly.planning.map import PlannerMap
 from tubefly.planning.memory import CloudMemory
-from tubefly.planning.primitives import (
-    Segments,
-)
+from tubefly.planning.primitives import AxisLimits, Segments, velocity_change_segments
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,13 @@ class CheckResult:
             certified clear.
         rounds: k-d tree query rounds (all candidates together).
         n_queries: points queried.
+        backup_t_rel: relative time (s, primitive clock) of the latest sample at which a
+            stop along the primitive (:class:`~tubefly.planning.primitives.PathStop`)
+            still ends inside the certified length with ``backup_margin_m`` to spare: the
+            certified backup's branch point; NaN when not even a stop from ``tau0`` fits
+            (the primitive cannot be committed to).
+        obstacle_t_rel: relative time of the first obstacle (buffer) violation, s; inf
+            when none was found before the cut (unknown space or fence) or the end.
     """
 
     free: np.ndarray
@@ -41,6 +48,8 @@ class CheckResult:
     t_end_rel: np.ndarray
     rounds: int
     n_queries: int
+    backup_t_rel: np.ndarray
+    obstacle_t_rel: np.ndarray
 
 
 @njit(cache=True)
@@ -181,14 +190,15 @@ def _trace_round(
 def check_primitives(
     seg: Segments,
     tau0: np.ndarray,
-    memory: CloudMemory,
+    memory: CloudMemory | PlannerMap,
     *,
     buffer_m: float,
     length_m: float,
     config: PlannerConfig,
     observe: np.ndarray | None = None,
+    fence: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> CheckResult:
-    """Check a batch of primitives against the memory: batched sphere tracing.
+    """Check a batch of primitives against the map: batched sphere tracing.
 
     RTIP.md ("Checking a primitive from its start"): march along the primitive by sphere
     tracing until the travelled distance exceeds ``length_m`` (the sensor range or the
@@ -234,6 +244,15 @@ def check_primitives(
         observe: (n,) bool, which primitives must also stay in observed space (with
             ``observed_only``; default all). A primitive adopted earlier was certified
             with what was seen then, and stays valid unless new points block it.
+        fence: ``(lo, hi)`` (3,) corners of the box the path must stay in, m, W (the
+            geofence, already inset by the buffer); a path is cut at its last sample
+            inside, like at unobserved space, except that one starting outside may go
+            on as long as it gets no further out on any axis.
+
+    Beyond RTIP.md, the result also holds the certified backup of each primitive
+    (``backup_t_rel``): the latest sample from which a jerk-limited stop along the path
+    (``a_stop_mps2``, ``j_stop_mps3``) ends, ``backup_margin_m`` short of the certified
+    length. Committing to a primitive is committing to that stop (``SAFETY.md``).
     """
     b = float(buffer_m)
     n = seg.t.shape[0]
@@ -267,17 +286,25 @@ def check_primitives(
     # space no view has observed is unknown, not free: cut each path at its first
     # unobserved sample (not in RTIP.md; see the module docstring)
     unknown = np.full((n, 2), np.inf)
+    samples = fine[rows, sel, :3]
+    obs = np.ones(sel.shape, dtype=bool)
     if config.observed_only:
         obs = memory.observed(
-            fine[rows, sel, :3].reshape(-1, 3),
+            samples.reshape(-1, 3),
             half_fov_rad=0.5 * math.radians(config.hfov_deg),
             range_m=config.sensor_range_m,
             near_m=config.observed_near_m,
+            margin_m=config.observed_margin_fraction * b,
         ).reshape(sel.shape)
         obs[:, 0] = True
         obs |= sf[rows, sel] >= length_m  # the end sample past the check length
         if observe is not None:
             obs[~np.asarray(observe, dtype=bool)] = True
+    if fence is not None:
+        lo, hi = (np.asarray(x, dtype=float).reshape(1, 1, 3) for x in fence)
+        out = np.maximum(np.maximum(lo - samples, samples - hi), 0.0)
+        obs &= np.all(out <= out[:, :1, :] + 1e-9, axis=2)
+    if config.observed_only or fence is not None:
         blind = ~obs & (np.arange(sel.shape[1])[None, :] < n_s[:, None])
         cut = np.flatnonzero(blind.any(axis=1))
         first = np.argmax(blind[cut], axis=1)
@@ -311,39 +338,64 @@ def check_primitives(
     # should rounding leave one without, the point itself bounds the collision
     late = fail[:, 2] < fail[:, 0]
     fail[late, 0], fail[late, 1] = fail[late, 2], fail[late, 3]
+    obstacle_t = np.where(np.isfinite(fail[:, 0]), fail[:, 1], np.inf)
     blind = unknown[:, 0] < fail[:, 0]
     fail[blind, 0], fail[blind, 1] = unknown[blind, 0], unknown[blind, 1]
     fail_s, fail_t = fail[:, 0], fail[:, 1]
     free = ~np.isfinite(fail_s)
     t_end = np.where(free, tf[np.arange(n), sel[np.arange(n), n_s - 1]], fail_t)
     clear = np.where(free, length_m, np.minimum(fail_s, length_m))
-    return CheckResult(free, fail_s, clear, t_end, rounds, n_queries)
+    backup = _backup_times(fine, tf, sf, clear, t_end, config)
+    return CheckResult(free, fail_s, clear, t_end, rounds, n_queries, backup, obstacle_t)
 
 
-def within_altitude_band(
-    seg: Segments,
-    tau0: np.ndarray,
-    t_end_rel: np.ndarray,
+def _backup_times(
+    fine: np.ndarray,
+    tf: np.ndarray,
+    sf: np.ndarray,
+    clear: np.ndarray,
+    t_end: np.ndarray,
     config: PlannerConfig,
-    n_samples: int = 24,
-    *,
-    floor_m: float = -math.inf,
+    n_eval: int = 64,
 ) -> np.ndarray:
-    """Whether each primitive stays in the altitude band over its checked part, (n,).
+    """Latest grid time from which a stop along the path fits the certified length, s.
 
-    RTIP.md: "A free primitive must also stay within the altitude band [z_min, z_max]".
-    The band's floor is raised to ``floor_m`` (m) if that is higher: the planner passes
-    the collision buffer, as the ground (z = 0) is an obstacle too, and one the camera
-    often has not seen yet right below and ahead of a descending path. z is sampled at
-    ``n_samples`` times over ``[tau0, t_end_rel]`` (s); a primitive that starts outside
-    the band may not go further out (module docstring).
+    At every few points of the fine grid (about ``n_eval`` per primitive): travelled
+    ``s`` (chords, m) plus the jerk-limited stopping distance from the path speed and
+    tangential acceleration (a central difference of the speed on the grid) plus
+    ``backup_margin_m`` must not exceed the certified length, and the point must lie
+    before the certified end. The latest such point before the first that fails is the
+    branch, if it lies at least ``min_commit_s`` after the start. The grid is fine
+    because a primitive accelerating from rest needs little room to stop in its first
+    tenths of a second and much more soon after (at 6 m/s^2 and a 10 m/s^3 stop jerk
+    the acceleration alone carries it 1.8 m/s further). Returns (n,) relative times,
+    NaN where no branch fits.
     """
-    n = seg.t.shape[0]
-    frac = np.linspace(0.0, 1.0, n_samples)
-    times = tau0[:, None] + (t_end_rel - tau0)[:, None] * frac[None, :]
-    z = segment_positions(seg, np.repeat(np.arange(n), n_samples), times.reshape(-1))[:, 2]
-    z = z.reshape(n, n_samples)
-    z0 = z[:, 0]
-    hi = np.maximum(config.z_max_m, z0)
-    lo = np.minimum(max(config.z_min_m, floor_m), z0)
-    return np.all((z <= hi[:, None] + 1e-9) & (z >= lo[:, None] - 1e-9), axis=1)
+    n, M = fine.shape[:2]
+    stride = max(1, -(-M // n_eval))
+    idx = np.arange(0, M, stride)
+    speed = fine[:, :, 3]
+    dt = np.maximum(np.diff(tf, axis=1), 1e-9)
+    du = np.zeros_like(speed)
+    if M > 2:
+        du[:, 1:-1] = (speed[:, 2:] - speed[:, :-2]) / (dt[:, 1:] + dt[:, :-1])
+        du[:, -1] = du[:, -2]
+    du[:, 0] = (speed[:, 1] - speed[:, 0]) / dt[:, 0]
+    u_k, a_k = speed[:, idx], du[:, idx]
+    limits = AxisLimits(j_max=config.j_stop_mps3, a_max=config.a_stop_mps2)
+    d_stop = velocity_change_segments(
+        np.zeros(u_k.size), u_k.reshape(-1), a_k.reshape(-1), np.zeros(u_k.size), limits=limits
+    ).p[:, -1]
+    d_stop = np.maximum(d_stop.reshape(u_k.shape), 0.0)
+    t_k = tf[:, idx]
+    fits = (sf[:, idx] + d_stop + config.backup_margin_m <= clear[:, None] + 1e-9) & (
+        t_k <= t_end[:, None] + 1e-9
+    )
+    # the latest fitting point before the first one that does not fit
+    first_bad = np.where(fits.all(axis=1), fits.shape[1], np.argmin(fits, axis=1))
+    out = np.full(n, np.nan)
+    ok = first_bad > 0
+    out[ok] = t_k[np.flatnonzero(ok), first_bad[ok] - 1]
+    # a branch sooner than min_commit_s after the start commits to nothing but a twitch
+    out[out - tf[:, 0] < config.min_commit_s - 1e-9] = np.nan
+    return out

@@ -22,6 +22,17 @@ VFOV_64X48_DEG = math.degrees(2.0 * math.atan(math.tan(math.radians(30.0)) * 48.
 """Vertical field of view of a 60 deg, 64 x 48 pinhole camera, deg (about 46.83)."""
 
 
+class MapKind(StrEnum):
+    """What the planner keeps of the world."""
+
+    PERSISTENT = "persistent"
+    """Every point seen near the vehicle and the depth images as free-space records
+    (:class:`~tubefly.planning.map.PlannerMap`)."""
+    CLOUDS = "clouds"
+    """RTIP.md's memory: the last four stored clouds and the newest
+    (:class:`~tubefly.planning.memory.CloudMemory`; unobserved space by frustum only)."""
+
+
 class PlannerConfig(StrictModel):
     """R-TIP parameters (a ``[planner]`` table). Defaults: RTIP.md unless said otherwise.
 
@@ -33,13 +44,17 @@ class PlannerConfig(StrictModel):
         soft_dv_fraction: a change ``|dv| <= soft_dv_fraction * v_max`` is small
             (assumed 0.2; RTIP.md gives no number).
         a_stop_mps2: stopping deceleration per axis, m/s^2 (8).
-        j_stop_mps3: jerk limit of emergency stops, m/s^3 (10, the cruise jerk; RTIP.md
-            gives none). From the 5-6 m/s^2 a cruise primitive can be accelerating with, a
-            10 m/s^3 stop first speeds up by a^2 / (2 j), about 1.6 m/s, before braking.
-            Measured over the 200 paper-conditions flights, 30 m/s^3 did not raise CASC's
-            success (94 % either way) but shook it out of its tube (fraction inside down
-            to 0.92 in the worst flight, thrust-gain errors above 10 % in 60 % of flights
-            instead of 29 %), so the default stays at 10.
+        j_stop_mps3: jerk limit of stops (backups and emergency stops), m/s^3 (assumed
+            20; RTIP.md gives none). A backup must fit in the certified length from the
+            state it branches off, and R-TIP's primitives accelerate at up to 7 m/s^2
+            with 10 m/s^3: at 10 m/s^3 the acceleration alone carries a stop 2.4 m/s
+            further, and no backup from the middle of an acceleration from rest fits in
+            the 6 m the camera can certify, so the vehicle could not commit to the goal
+            path while speeding up. Measured over world 1, seeds 0-29, sine: 30/30 goals
+            at 10 and at 20 m/s^3, median flight 21.0 s against 20.7 s, 81 against 63
+            backups flown, 15 against 10 emergency stops, every sample inside the tube
+            either way. (With the previous planner's unchecked emergency stops, 30 m/s^3
+            shook CASC out of its tube; a certified backup is flown less often.)
         sensor_range_m: collision-check length, m (the paper's sensor range, 6; the
             authors' parameters had 7).
         hfov_deg: horizontal field of view of the sampled directions, deg (60).
@@ -50,19 +65,48 @@ class PlannerConfig(StrictModel):
         last_weight: weight of the angle to the current direction (0.05).
         late_collision_weight: cost per m^2 of a collision beyond the safe distance,
             ``w (sensor_range - travelled)^2`` (0.05).
-        safe_distance_m: a collision closer than this is infeasible, m (3; see the
-            module docstring for the stopping-distance floor).
-        stop_margin_m: margin added to the stopping distance in that floor, m (assumed
-            0.5: a few frames of travel at 5 m/s before the next check).
+        backup_margin_m: a candidate is feasible only if a stop along it (its backup)
+            ends this far short of its certified length, m (assumed 0.2: the chord-sum
+            under-estimate of arc length and the sampled stopping distance); this
+            replaces RTIP.md's ``safe_distance`` (3 m), see :mod:`tubefly.planning.rtip`.
+        min_commit_s: a candidate whose backup would branch off sooner than this after its
+            start is infeasible, s (assumed 0.25: fifteen camera frames; shorter
+            ones made a vehicle wedged between poles twitch forward instead of turning
+            in place to look for a way out).
+        replan_lead_s: the current primitive is searched afresh once its backup's branch
+            time is this close, s (assumed 0.5).
+        map_noise_tolerance_m: a committed plan is lost (an emergency stop) only when a
+            kept point comes closer than the buffer minus this, m (assumed 0.05: the depth
+            noise k z^2 is 5 cm at 6 m, so a pole seen again from nearer moves by about
+            that much); candidates are certified with the whole buffer, and from a start
+            inside it they may not get closer.
+        replan_min_gain_s: ... and replaced (while it still holds) only by a candidate
+            whose branch lies this much later, s (assumed 0.05): a switch that commits no
+            further only steps the jerk, and the attitude rate with it (in thickets a
+            primitive replaced every frame drove the attitude loop into saturation).
         mem_distance_m: the current primitive is kept only while the distance flown on
             it (straight line from where it was adopted) is below this, m (2.9).
         z_min_m: lowest altitude of planned positions, m (0.2).
         z_max_m: highest altitude of planned positions, m (2.0).
         goal_radius_m: the goal counts as reached within this distance, m (1).
+        goal_approach_decel_mps2: the candidates' speed near the goal follows a braking
+            curve of this deceleration, m/s^2 (assumed 1.5; not in RTIP.md, see
+            :func:`~tubefly.planning.candidates.approach_speed`).
+        goal_creep_speed_mps: ... down to this speed at the goal's edge, m/s (assumed 0.7).
         yaw_rate_max_radps: yaw rate limit, rad/s (1).
         yaw_gain_per_s: yaw rate per rad of heading error below the limit, 1/s (assumed 2).
         yaw_min_speed_mps: below this horizontal speed the heading is held, m/s (assumed
             0.5: the direction of a slow velocity is noise).
+        map: what the planner knows of the world (:class:`MapKind`; ``persistent``:
+            :class:`~tubefly.planning.map.PlannerMap`; ``clouds``: RTIP.md's memory of
+            the last clouds, for ablations).
+        map_voxel_m: persistent map: one kept point per cube of this side, m (0.05).
+        map_keep_radius_m: persistent map: points farther than this are forgotten, m
+            (12).
+        map_max_views: persistent map: depth images kept as free-space records (64).
+        observed_margin_fraction: a path sample is observed free only with a disc of
+            this fraction of the buffer around it seen free too (assumed 1: the whole
+            buffer, horizontally).
         knn_k: K of the distance, ``sqrt(mean of the K squared NN distances)`` (1: the
             exact distance to the nearest point; RTIP.md's 10 overestimates it, see the
             module docstring).
@@ -108,7 +152,7 @@ class PlannerConfig(StrictModel):
     j_soft_mps3: float = Field(5.0, gt=0.0, allow_inf_nan=False)
     soft_dv_fraction: float = Field(0.2, ge=0.0, le=1.0)
     a_stop_mps2: float = Field(8.0, gt=0.0, allow_inf_nan=False)
-    j_stop_mps3: float = Field(10.0, gt=0.0, allow_inf_nan=False)
+    j_stop_mps3: float = Field(20.0, gt=0.0, allow_inf_nan=False)
     sensor_range_m: float = Field(6.0, gt=0.0, allow_inf_nan=False)
     hfov_deg: float = Field(60.0, gt=0.0, lt=180.0)
     vfov_deg: float = Field(VFOV_64X48_DEG, ge=0.0, lt=180.0)
@@ -117,15 +161,25 @@ class PlannerConfig(StrictModel):
     vertical_weight: float = Field(5.0, ge=0.0, allow_inf_nan=False)
     last_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     late_collision_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
-    safe_distance_m: float = Field(3.0, ge=0.0, allow_inf_nan=False)
-    stop_margin_m: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    backup_margin_m: float = Field(0.2, ge=0.0, allow_inf_nan=False)
+    min_commit_s: float = Field(0.25, ge=0.0, allow_inf_nan=False)
+    replan_lead_s: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    replan_min_gain_s: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    map_noise_tolerance_m: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     mem_distance_m: float = Field(2.9, ge=0.0, allow_inf_nan=False)
     z_min_m: float = Field(0.2, allow_inf_nan=False)
     z_max_m: float = Field(2.0, allow_inf_nan=False)
     goal_radius_m: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    goal_approach_decel_mps2: float = Field(1.5, gt=0.0, allow_inf_nan=False)
+    goal_creep_speed_mps: float = Field(0.7, gt=0.0, allow_inf_nan=False)
     yaw_rate_max_radps: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     yaw_gain_per_s: float = Field(2.0, gt=0.0, allow_inf_nan=False)
     yaw_min_speed_mps: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    map: MapKind = MapKind.PERSISTENT
+    map_voxel_m: float = Field(0.05, gt=0.0, allow_inf_nan=False)
+    map_keep_radius_m: float = Field(12.0, gt=0.0, allow_inf_nan=False)
+    map_max_views: int = Field(64, ge=1, le=4096)
+    observed_margin_fraction: float = Field(1.0, ge=0.0, le=2.0)
     knn_k: int = Field(1, ge=1)
     memory_clouds: int = Field(4, ge=0)
     memory_period_s: float = Field(1.0, ge=0.0, allow_inf_nan=False)
@@ -176,8 +230,12 @@ class PlannerStatus(StrEnum):
     """Waiting on the ground, then climbing vertically to the cruise altitude."""
     CRUISE = "cruise"
     """Following a collision-checked primitive."""
+    BACKUP_STOP = "backup_stop"
+    """No candidate could be committed to in time: flying the committed backup, a
+    certified stop along the last primitive (planning goes on every cloud)."""
     EMERGENCY_STOP = "emergency_stop"
-    """No feasible candidate: decelerating to rest (planning goes on every cloud)."""
+    """The committed plan lost its certificate (new points inside its buffer): R-TIP's
+    emergency stop along the path with the most room (planning goes on every cloud)."""
     GOAL_STOP = "goal_stop"
     """Stopping at the goal (the stopping distance reached the goal distance)."""
     GOAL_REACHED = "goal_reached"
@@ -193,7 +251,8 @@ class PlanReport:
         latency_ms: wall time from the cloud's arrival to the end of planning, ms
             (k-d tree build included).
         replanned: a new primitive (cruise or stop) replaced the one followed.
-        emergency: the planner is executing an emergency stop after this cycle.
+        emergency: the planner is stopping after this cycle (a backup or an emergency
+            stop).
         n_candidates_checked: candidates collision-checked (the current one included).
         direction: (3,) unit direction of the primitive followed, W (zeros when stopping
             or taking off).
@@ -207,6 +266,10 @@ class PlanReport:
             (the cloud time when not cruising).
         reference_shifted: the reference was shifted to the estimate this cycle.
         detour: cruising in a direction other than the goal's.
+        blocked: no candidate could be committed to this cycle (the Phi law may thin
+            the boundary layer for a smaller buffer).
+        branch_s: when the committed primitive switches to its backup stop, s (the
+            cloud time when not cruising).
     """
 
     t_s: float
@@ -222,6 +285,8 @@ class PlanReport:
     clear_until_s: float = 0.0
     reference_shifted: bool = False
     detour: bool = False
+    blocked: bool = False
+    branch_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -230,12 +295,15 @@ class PlannerCounters:
 
     Attributes:
         replans: cycles that adopted a new primitive (cruise or stop).
-        emergency_stops: entries into an emergency stop.
+        emergency_stops: entries into an emergency stop (uncertified: the map changed
+            under a committed plan).
+        backup_stops: committed backups flown (certified stops).
         reference_shifts: reference shifts to the estimate.
         clouds: clouds received.
     """
 
     replans: int = 0
     emergency_stops: int = 0
+    backup_stops: int = 0
     reference_shifts: int = 0
     clouds: int = 0

@@ -217,7 +217,13 @@ class CloudMemory:
         return best
 
     def observed(
-        self, query_world: np.ndarray, *, half_fov_rad: float, range_m: float, near_m: float
+        self,
+        query_world: np.ndarray,
+        *,
+        half_fov_rad: float,
+        range_m: float,
+        near_m: float,
+        margin_m: float = 0.0,
     ) -> np.ndarray:
         """Whether each query point lies in the view of some cloud of the memory, (m,).
 
@@ -225,7 +231,9 @@ class CloudMemory:
         origin and within ``half_fov_rad`` (rad) of its heading, or within ``near_m``
         (m) of the newest view's origin (the vehicle's own surroundings, seen while
         approaching). Without any view with a pose, everything counts as observed (the
-        caller gave no poses: R-TIP's behaviour).
+        caller gave no poses: R-TIP's behaviour). ``margin_m`` is accepted for the
+        interface of :meth:`~tubefly.planning.map.PlannerMap.observed` and ignored: a
+        frustum test knows no occlusion to keep a margin from.
         """
         q = np.asarray(query_world, dtype=float).reshape(-1, 3)
         views = [c for c in self.clouds() if c.origin_m is not None and c.yaw_rad is not None]

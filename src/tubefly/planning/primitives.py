@@ -606,6 +606,12 @@ def stopping_distance_along(
     return float(seg.p[-1])
 
 
+_ARC_TABLE = 1025
+"""Points of the arc-length table of a :class:`PathStop` (its path parameter is
+interpolated from it: 1025 keeps the reference consistent with its derivatives to
+second order at 500 Hz, where 257 did not on turning paths)."""
+
+
 @dataclass(frozen=True)
 class PathStop:
     """Emergency stop **along** a primitive's path: the same path, slowed to rest.
@@ -665,9 +671,9 @@ class PathStop:
         span = 2.0 * dist / max(u0, 0.5) + 0.1
         seg = base.segments
         one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
-        cand = np.zeros(257, dtype=np.int64)
+        cand = np.zeros(_ARC_TABLE, dtype=np.int64)
         for _ in range(6):  # tabulate until the table covers the stopping distance
-            sig = sig0 + np.linspace(0.0, span, 257)
+            sig = sig0 + np.linspace(0.0, span, _ARC_TABLE)
             pts = positions_at(one.t, one.p, one.v, one.a, one.j, cand, sig)
             arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
             if arc[-1] >= dist:

@@ -1,33 +1,51 @@
-"""The R-TIP local planner, written as its named steps.
+"""The R-TIP local planner, in named steps, that never commits to what it has not certified.
 
 Lopez & How, "Aggressive 3-D collision avoidance for high-speed navigation", ICRA 2017
 (R-TIP), flown as the local planner of Lopez, Slotine, How, "Robust Collision Avoidance
 via Sliding Control", ICRA 2018, Sec. VII-A, at 5 m/s. The facts implemented here are
 those of ``RTIP.md``; each step cites the fact it implements, and every deviation says
-why. Frames: world W (x toward the goal, y left, z up); SI units.
+why. The safety design is ``SAFETY.md``'s. Frames: world W (x toward the goal, y left,
+z up); SI units.
+
+The invariant (``SAFETY.md``): at every instant the vehicle is committed to a reference
+whose whole remainder, ending at rest, lies in space observed free, at least the buffer
+(radius + tube) from every obstacle point the map holds, inside the geofence. True at
+take-off (at rest), kept at every switch: a cruise primitive is adopted only together
+with its **backup**, a stop along its own path from a branch time on that ends inside
+its certified length (:func:`~tubefly.planning.check.check_primitives`,
+``backup_t_rel``); the reference flies the backup from the branch time unless a later
+cycle certified a new primitive first. With the tube holding, a collision then needs a
+wrong map (:mod:`tubefly.sim.failure` says which).
 
 One planning cycle (:meth:`RtipPlanner.on_cloud`, once per depth frame):
 
-1. **memory**: the cloud (world-frame points, m) becomes the newest k-d tree, and is
-   stored if the last stored one is 1 s old and the camera has moved or turned since
-   (:class:`~tubefly.planning.memory.CloudMemory`).
+1. **map**: the cloud's points join the persistent map and its depth image the record
+   of free space (:class:`~tubefly.planning.map.PlannerMap`; RTIP.md's four-cloud
+   memory, :class:`~tubefly.planning.memory.CloudMemory`, is ``map = "clouds"``).
 2. **reference state**: the planner's own reference (p, v, a, j) at the cloud time; if
-   the state estimate is more than 0.5 m from it, the reference is shifted by the jump
-   and a replan is forced (:meth:`RtipPlanner._shift_if_jumped`).
-3. **goal capture**: stop when the stopping distance reaches the goal distance.
+   the state estimate is more than 0.5 m from it, the reference (and its backup) is
+   shifted by the jump and a replan is forced (:meth:`RtipPlanner._shift_if_jumped`).
+3. **goal capture**: stop along the path when the stopping distance reaches the goal
+   distance; near the goal with the goal out of view, stop and turn toward it.
 4. **sample directions** over the field of view (:func:`sample_directions`), and the
    goal direction when it is inside it (:func:`goal_in_view`).
 5. **cost** them against the goal (:func:`direction_costs`).
-6. **primitive** of each (:func:`build_candidates`).
-7. **check** against the memory by (batched) sphere tracing (:func:`check_primitives`)
-   and the altitude band (:func:`within_altitude_band`), in cost order and in batches,
-   stopping at the first free one (:meth:`RtipPlanner._search`).
-8. **select** (:func:`candidate_costs`): keep the current primitive while it stays clear,
-   the distance flown on it is below ``mem_distance`` and no new candidate beats it;
-   otherwise the first free candidate; otherwise the least finite cost; otherwise an
-   **emergency stop**.
+6. **primitive** of each (:func:`build_candidates`), slower near the goal
+   (:func:`approach_speed`).
+7. **check** against the map by (batched) sphere tracing, cut at the first sample not
+   observed free and at the geofence (the world box and the altitude band), with each
+   one's backup (:func:`check_primitives`), in cost order and in batches, stopping at
+   the first free one (:meth:`RtipPlanner._search`).
+8. **select** (:func:`candidate_costs`): keep the current primitive while its plan is
+   still clear (:meth:`RtipPlanner.plan_clear`), the distance flown on it is below
+   ``mem_distance``, its branch is more than ``replan_lead_s`` away and no new candidate
+   beats it; otherwise the first free feasible candidate (feasible: its backup fits);
+   otherwise the least finite cost; otherwise the plan in force goes on (its backup is
+   certified: ``blocked`` tells the Phi law to thin the layer). Only when new points
+   fall inside the committed plan's buffer is there an **emergency stop** (R-TIP's,
+   along the path with the most room).
 9. **yaw** toward the direction of motion, rate-limited (:func:`yaw_segment`); when
-   stuck at rest in an emergency stop, turn in place to look for a way out.
+   stuck at rest on a stop, turn in place to look for a way out.
 
 Deviations from RTIP.md, and why
 --------------------------------
@@ -40,46 +58,49 @@ Deviations from RTIP.md, and why
   not merely sampled; a piece of path within ``trace_min_step_m`` of grazing counts as a
   collision. A handful of query rounds replaces tens of sequential queries (the budget
   is 2 ms per cycle).
-- A collision closer than ``max(safe_distance, d_stop + stop_margin)`` is infeasible,
-  d_stop the jerk-limited stopping distance along the path from the current speed and
-  tangential acceleration (RTIP.md: ``safe_distance`` = 3 m). From 5 m/s the stop
-  (j = 10, a = 8) needs 3.5 m, more than 3 m, so the fixed threshold can commit to a
-  path it cannot stop on.
-- The emergency stop slows down **along** a checked path
-  (:class:`~tubefly.planning.primitives.PathStop`): the one, among the path being
-  followed and the candidates just checked, with the most clear length beyond the
-  stopping distance. RTIP.md decelerates each axis to rest, unchecked, which goes
-  straight on where the path turns: turning away from a pole that then blocked the
-  turn, such a stop ran into it. An ongoing stop is kept unless its path is blocked and
-  another has room. The goal stop stays per axis (straight toward the goal).
+- Feasibility is the backup's: a candidate is infeasible unless a stop along it (at
+  ``a_stop``, ``j_stop``) from some branch point at least ``min_commit_s`` after its
+  start ends ``backup_margin_m`` short of its certified length (RTIP.md: a collision
+  closer than ``safe_distance`` = 3 m is infeasible; from 5 m/s the stop needs more than
+  3 m, and a candidate accelerating hard needs more still, so the fixed threshold can
+  commit to a path it cannot stop on). The check length is the sensor range even past
+  the goal (RTIP.md: the goal distance), so a goal stop runs on certified space.
+- A candidate that would commit no further than the plan in force (its branch not
+  ``replan_min_gain_s`` later) does not replace it: each switch steps the jerk, and in
+  thickets a primitive replaced every frame drove the attitude loop into saturation.
+- Stops run **along** a path (:class:`~tubefly.planning.primitives.PathStop`): the
+  backup along its primitive, an emergency stop along the path with the most clear
+  length beyond the stopping distance. RTIP.md decelerates each axis to rest,
+  unchecked, which goes straight on where the path turns.
 - The vertical part of the cost uses the difference of elevation angles (RTIP.md: the
   angle between the x-z projections). They are the same when heading along x; the
   elevation form stays meaningful for any heading.
-- Altitude band: a primitive may not leave ``[max(z_min, buffer), z_max]`` along its
-  checked length, or, if it starts outside (after a reference shift, say), go further
-  out. The floor is raised to the buffer because the ground is an obstacle the camera
-  has often not seen below a descending path (with z_min = 0.2 m and a 0.47 m buffer,
-  descending candidates looked free, then hit the ground points a few frames later).
-  The band applies to the planned positions only: the take-off from the ground
-  (z = 0) is not checked against it.
-- Unobserved space is unknown, not free (``observed_only``): a path counts as clear
-  only as far as some cloud's view (horizontal field of view and range of the camera
-  pose it was taken from) has covered it; beyond, as a collision there. RTIP.md takes
-  everything not seen as free; with the yaw lagging a turn (1 rad/s), the path ahead
-  then ran out of the field of view and into a pole no cloud had shown. The primitive
-  being followed (and an ongoing stop) was certified with what was seen when it was
-  adopted and is re-checked against new points only.
+- Altitude band and world box are one geofence (:meth:`RtipPlanner.fence_for`): the
+  box inset by the buffer, the band's floor raised to the buffer (the ground is an
+  obstacle the camera has often not seen below a descending path); a path is certified
+  only up to its last sample inside (RTIP.md: a candidate leaving the band is
+  infeasible; it knows no box, and flights left the world round the forest). One that
+  starts outside (after a reference shift) may not go further out. The take-off from
+  the ground (z = 0) is not checked against it.
+- Unobserved space is unknown, not free (``observed_only``): a path is certified only
+  as far as the map's depth images saw it free, with a disc of the buffer around each
+  sample (ray casting: in front of every return in the pixels around it, within
+  range). RTIP.md takes everything not seen as free; a pole behind another, or beside
+  a turn the yaw had not yet brought into view, was then flown into. Space within
+  ``observed_near_m`` of the camera counts as observed (the vehicle is there).
 - Directions are sampled in the level frame of the **estimated** heading (the camera
   sees where the vehicle points), not the full attitude: the pitch of forward flight
   would tilt the candidates toward the ground.
 - The soft jerk (5 m/s^3) is used for a small change only when it cannot overshoot
   (:mod:`tubefly.planning.primitives`).
-- Memory: a cloud is stored (at most once a second, as RTIP.md says) only once the
-  camera has moved 0.5 m or turned 15 deg since the last stored one; a vehicle hovering
-  for 4 s otherwise forgets the poles beside it.
-- Stuck at rest in an emergency stop (every candidate blocked), the vehicle turns in
-  place at the yaw-rate limit to bring new directions into view; R-TIP would wait.
-
+- Memory: the persistent map keeps every point seen within ``map_keep_radius_m``
+  (RTIP.md: the last four clouds, stored at most once a second; a vehicle that turned
+  away forgot the poles beside it).
+- Stuck at rest on a stop (every candidate blocked), the vehicle turns in place at the
+  yaw-rate limit to bring new directions into view; R-TIP would wait.
+- Phi gives way to the plan (in :class:`~tubefly.sim.loop.Perception`): the layer may
+  widen only if the committed plan keeps the larger buffer, and a cycle that could
+  commit to nothing asks the Phi law for its thinnest layer.
 - The distance to the obstacles is the nearest stored point's (K = 1), not RTIP.md's
   RMS of the K = 10 nearest: the RMS exceeds the nearest-point distance (by up to a few
   cm where a pole's flank is seen at a grazing angle), so a path checked with it can pass
@@ -88,8 +109,9 @@ Deviations from RTIP.md, and why
   never with K = 1. ``knn_k = 10`` gives the authors' distance back.
 
 What the point-cloud knowledge cannot give: the planner keeps the buffer from the
-*stored points*, not from the obstacles' surfaces: a pole's far side is never seen, and
-what fell out of the 4-cloud memory is forgotten.
+*kept points*, not from the obstacles' surfaces: a pole's far side is never seen (the
+near side is what a path from here can reach), and points are placed with the
+estimated pose (an estimate error moves the map with it).
 
 The reference is continuous in position, velocity and acceleration across replans (every
 new primitive starts from the reference state at the replan time); jerk is piecewise
@@ -107,22 +129,30 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tubefly.planning.candidates import (
+    approach_speed,
     build_candidates,
     direction_costs,
     goal_in_view,
     sample_directions,
+    segment_positions,
     subset_segments,
 )
-from tubefly.planning.check import check_primitives, within_altitude_band
-from tubefly.planning.config import PlannerConfig, PlannerCounters, PlannerStatus, PlanReport
+from tubefly.planning.check import check_primitives
+from tubefly.planning.config import (
+    MapKind,
+    PlannerConfig,
+    PlannerCounters,
+    PlannerStatus,
+    PlanReport,
+)
+from tubefly.planning.map import DepthView, PlannerMap
 from tubefly.planning.memory import CloudMemory
 from tubefly.planning.primitives import (
     PathStop,
     Primitive,
     Segments,
-    stopping_distance_along,
 )
-from tubefly.planning.select import candidate_costs, stop_primitive, stopping_distance
+from tubefly.planning.select import candidate_costs, stop_primitive
 from tubefly.planning.yaw import YawSegment, yaw_segment
 from tubefly.rotation import wrap_angle, yaw_of
 from tubefly.types import Reference, State
@@ -142,17 +172,45 @@ class _Search:
     goal_free: bool = False
     clear_m: float = 0.0
     t_end_rel: float = 0.0
+    backup_rel: float = math.nan  # branch time of the chosen one's backup, relative
     clear_all: dict[int, float] = field(default_factory=dict)  # candidate -> clear, m
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """A committed plan: a path (a primitive, maybe shifted) up to where it rests.
+
+    ``base`` is followed (directly or by a stop along it) and the vehicle is at rest at
+    ``base``'s relative time ``end_rel`` (s); ``offset_m`` shifts its positions.
+    """
+
+    base: Primitive
+    end_rel: float
+    offset_m: np.ndarray
+
+
 class RtipPlanner:
-    """R-TIP local planner: point clouds in, a continuous reference out.
+    """R-TIP local planner that never commits to what it has not certified.
+
+    Point clouds (and depth images) in, a continuous reference out. Every cruise
+    primitive is adopted together with its **backup**: a stop along its own path from a
+    branch time on, which ends inside the space the map has observed free, at least the
+    buffer from every kept obstacle point and inside the geofence (``SAFETY.md``; the
+    "safe trajectory" of FASTER, Tordesillas et al. 2019, with R-TIP's primitives). The
+    reference switches to the backup at the branch time unless a later cycle certified
+    a new primitive first; so when replanning fails the vehicle flies a certified stop,
+    not an improvised one. Only if the map changes under a committed plan (new points
+    inside its buffer) does the planner fall back to R-TIP's emergency stop (counted in
+    ``emergency_stops``; flown backups in ``backup_stops``).
 
     Args:
         config: planner parameters.
         start_position: (3,) where the vehicle starts (landed), m, W.
         goal: (3,) goal position, m, W.
         start_yaw: initial heading, rad.
+        fence: ``(lo, hi)`` (3,) corners of the world box the vehicle must stay in, m, W
+            (None: only the altitude band). The planner keeps its paths the buffer away
+            from the box's walls, like from an obstacle it knew in advance.
 
     The planner first commands a take-off, from simulation time 0: ``takeoff_wait_s`` at
     rest, then a vertical, jerk-limited climb to ``takeoff_altitude_m`` (not part of
@@ -167,17 +225,29 @@ class RtipPlanner:
         start_position: np.ndarray,
         goal: np.ndarray,
         start_yaw: float = 0.0,
+        fence: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         self.config = config
         self.goal = np.asarray(goal, dtype=float).reshape(3).copy()
         start = np.asarray(start_position, dtype=float).reshape(3).copy()
-        self.memory = CloudMemory(
-            n_stored=config.memory_clouds,
-            store_period_s=config.memory_period_s,
-            k=config.knn_k,
-            min_motion_m=config.memory_min_motion_m,
-            min_turn_rad=config.memory_min_turn_rad,
-        )
+        self.memory: CloudMemory | PlannerMap
+        if config.map is MapKind.PERSISTENT:
+            self.memory = PlannerMap(
+                voxel_m=config.map_voxel_m,
+                keep_radius_m=config.map_keep_radius_m,
+                max_views=config.map_max_views,
+            )
+        else:
+            self.memory = CloudMemory(
+                n_stored=config.memory_clouds,
+                store_period_s=config.memory_period_s,
+                k=config.knn_k,
+                min_motion_m=config.memory_min_motion_m,
+                min_turn_rad=config.memory_min_turn_rad,
+            )
+        lo = np.full(3, -np.inf) if fence is None else np.asarray(fence[0], dtype=float)
+        hi = np.full(3, np.inf) if fence is None else np.asarray(fence[1], dtype=float)
+        self._box = (lo.reshape(3).copy(), hi.reshape(3).copy())
         takeoff = Primitive.takeoff(
             0.0,
             start,
@@ -192,24 +262,39 @@ class RtipPlanner:
         self._prims: list[Primitive | PathStop] = [takeoff]
         self._yaw_from: list[float] = [-math.inf]
         self._yaws: list[YawSegment] = [YawSegment(0.0, float(start_yaw))]
+        self._plan = _Plan(takeoff, takeoff.end_s - takeoff.t0_s, np.zeros(3))
+        self._branch_s = math.inf  # when the committed cruise switches to its backup
         self._adopted_p = start
         self._last_dir: np.ndarray | None = None
         self._nothing_free = False  # the last full search found no free candidate
         self._scan_sign = 0.0  # yaw scan direction when stuck at rest (0: not scanning)
         self.status = PlannerStatus.TAKEOFF
-        self._counts = {"replans": 0, "emergency_stops": 0, "reference_shifts": 0, "clouds": 0}
+        self._counts = {
+            "replans": 0,
+            "emergency_stops": 0,
+            "backup_stops": 0,
+            "reference_shifts": 0,
+            "clouds": 0,
+        }
         self.last_report: PlanReport | None = None
+        self.record_checks = False  # keep the cycle's checked candidates (recordings)
+        self._checked: list[tuple[Segments, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ queries
     @property
     def primitive(self) -> Primitive | PathStop:
-        """The primitive followed now (the latest one adopted)."""
-        return self._prims[-1]
+        """The primitive in force at the last cloud time (a backup scheduled later is not)."""
+        return self._prims[max(bisect.bisect_right(self._from, self._now) - 1, 0)]
 
     @property
     def counters(self) -> PlannerCounters:
-        """Event counts (replans, emergency stops, reference shifts, clouds)."""
+        """Event counts (replans, stops, reference shifts, clouds)."""
         return PlannerCounters(**self._counts)
+
+    @property
+    def fence(self) -> tuple[np.ndarray, np.ndarray]:
+        """The geofence ``(lo, hi)``, m, W (infinite where none was given)."""
+        return self._box
 
     def goal_reached(self, position: np.ndarray) -> bool:
         """Whether ``position`` ((3,) m, W) is within ``goal_radius_m`` of the goal."""
@@ -219,10 +304,9 @@ class RtipPlanner:
         """Flat outputs at time ``t_s`` (s): continuous across replans.
 
         Position m, velocity m/s, acceleration m/s^2, jerk m/s^3 (W) of the primitive in
-        force at ``t_s``; snap is zero (cubic primitives); yaw rad and yaw rate rad/s
-        from the rate-limited heading. Defined for every t; exact back to the start of
-        the 16th-latest primitive (the controller asks for the present; earlier times
-        get the oldest kept primitive's start state).
+        force at ``t_s`` (the committed backup from its branch time on); snap is zero
+        (cubic primitives); yaw rad and yaw rate rad/s from the rate-limited heading.
+        Defined for every t; exact back to the start of the 16th-latest primitive.
         """
         k = bisect.bisect_right(self._from, t_s) - 1
         s = self._prims[max(k, 0)].state(t_s)
@@ -238,6 +322,92 @@ class RtipPlanner:
             yaw_rate=yaw_rate,
         )
 
+    def fence_for(self, buffer_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The box planned positions must stay in with buffer ``buffer_m`` (m), m, W.
+
+        The world box inset by the buffer horizontally; vertically the altitude band
+        ``[max(z_min, buffer), z_max]`` (RTIP.md's band, its floor raised to the buffer:
+        the ground is an obstacle too, and one the camera often has not seen right
+        below a descending path), within the box's own z limits inset by the buffer.
+        """
+        lo, hi = self._box
+        b = float(buffer_m)
+        flo = np.array([lo[0] + b, lo[1] + b, max(self.config.z_min_m, b, lo[2] + b)])
+        fhi = np.array([hi[0] - b, hi[1] - b, min(self.config.z_max_m, hi[2] - b)])
+        return flo, fhi
+
+    def plan_clear(self, t_s: float, buffer_m: float) -> bool:
+        """Whether the committed plan, from ``t_s`` (s) to rest, keeps ``buffer_m`` (m).
+
+        The rest of the plan's path is checked like a candidate (sphere tracing against
+        every kept point, and the fence for that buffer), without the observed-space
+        cut: it was observed when it was certified. Used to re-check the plan against
+        new points, and before the boundary layer may widen (a thicker tube needs a
+        larger buffer along the path already committed to).
+        """
+        plan = self._plan
+        base = plan.base
+        now = self._prims[max(bisect.bisect_right(self._from, t_s) - 1, 0)]
+        on_stop = isinstance(now, PathStop) and now.base is base
+        tau = now.sigma_at(t_s) if on_stop else t_s - base.t0_s
+        if plan.end_rel - tau <= 1e-6:
+            return self._point_clear(self.reference_state(t_s)[0], buffer_m)
+        seg = base.segments.translated(plan.offset_m)
+        one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
+        rel = np.linspace(tau, plan.end_rel, 33)
+        pts = segment_positions(one, np.zeros(len(rel), dtype=np.int64), rel)
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        if length < 1e-3:
+            return self._point_clear(pts[0], buffer_m)
+        res = check_primitives(
+            one, np.array([tau]), self.memory, buffer_m=buffer_m, length_m=length + 0.05,
+            config=self.config, observe=np.zeros(1, dtype=bool),
+            fence=self.fence_for(buffer_m),
+        )  # fmt: skip
+        return bool(res.free[0] or res.t_end_rel[0] >= plan.end_rel - 1e-6)
+
+    def checked_paths(self, n: int = 12) -> list[tuple[np.ndarray, bool]]:
+        """The last cycle's checked candidates (with ``record_checks``), for recordings.
+
+        Each is ``(path (n, 3) m W, feasible)``, sampled over its certified part.
+        """
+        out = []
+        for seg, t_end, ok in self._checked:
+            for i in range(seg.t.shape[0]):
+                one = Segments(*(x[i : i + 1] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
+                rel = np.linspace(0.0, max(float(t_end[i]), 1e-3), n)
+                path = segment_positions(one, np.zeros(n, dtype=np.int64), rel)
+                out.append((path, bool(ok[i])))
+        return out
+
+    def plan_paths(self, t_s: float, n: int = 24) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The committed plan from ``t_s``: ``(primitive up to the branch, backup stop)``.
+
+        Polylines (n, 3) m W, for recordings; None where there is none (the backup is the
+        path from the branch to rest, along the primitive).
+        """
+        plan = self._plan
+        base = plan.base
+        seg = base.segments.translated(plan.offset_m)
+        one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
+        tau = t_s - base.t0_s
+        if not np.isfinite(self._branch_s) or base.kind != "cruise":
+            return None, None
+        branch = min(max(self._branch_s - base.t0_s, tau), plan.end_rel)
+
+        def path(a: float, b: float) -> np.ndarray:
+            rel = np.linspace(a, b, n)
+            return segment_positions(one, np.zeros(n, dtype=np.int64), rel)
+
+        return path(tau, branch), path(branch, plan.end_rel)
+
+    def _point_clear(self, point: np.ndarray, buffer_m: float) -> bool:
+        """Whether a point at rest keeps ``buffer_m`` (m) from the map and the fence."""
+        d = float(self.memory.distance(np.asarray(point)[None, :], buffer_m + 1.0)[0])
+        lo, hi = self.fence_for(buffer_m)
+        inside = bool(np.all(point >= lo - 1e-9) and np.all(point <= hi + 1e-9))
+        return d >= buffer_m and (inside or self.status is PlannerStatus.TAKEOFF)
+
     # -------------------------------------------------------------------- cycle
     def on_cloud(
         self,
@@ -246,6 +416,7 @@ class RtipPlanner:
         est: State,
         buffer_m: float,
         *,
+        view: DepthView | None = None,
         force_replan: bool = False,
     ) -> PlanReport:
         """One planning cycle on a new cloud.
@@ -256,43 +427,53 @@ class RtipPlanner:
             est: the flight software's state estimate (its position for the jump check,
                 its heading for the field of view).
             buffer_m: collision buffer, m (:func:`~tubefly.planning.tube.collision_buffer`).
+            view: the depth image the cloud came from, with its (estimated) camera
+                pose: the record of free space (:class:`~tubefly.planning.map.DepthView`).
             force_replan: ignore the current primitive and search afresh (benchmarks).
         """
         wall0 = time.perf_counter()
-        cfg = self.config
+        self._now = float(t_s)
+        self._checked = []
         self._counts["clouds"] += 1
-        self.memory.add(
-            t_s, points_world, np.asarray(est.position), float(yaw_of(np.asarray(est.quat)))
-        )
+        yaw = float(yaw_of(np.asarray(est.quat)))
+        if isinstance(self.memory, PlannerMap):
+            self.memory.add(t_s, points_world, np.asarray(est.position), yaw, view=view)
+        else:
+            self.memory.add(t_s, points_world, np.asarray(est.position), yaw)
         shifted = self._shift_if_jumped(t_s, est)
-        state = self._prims[-1].state(t_s)
+        state = self.reference_state(t_s)
         replanned = False
         search = _Search()
+        blocked = False
         if self.status is PlannerStatus.TAKEOFF and t_s >= self._takeoff_end_s:
             self.status = PlannerStatus.CRUISE
-        if self.status is PlannerStatus.GOAL_STOP and t_s >= self._prims[-1].end_s:
+        if self.status is PlannerStatus.CRUISE and t_s >= self._branch_s:
+            self.status = PlannerStatus.BACKUP_STOP  # the committed backup took over
+            self._counts["backup_stops"] += 1
+        if self.status is PlannerStatus.GOAL_STOP and t_s >= self.primitive.end_s:
             if self.goal_reached(state[0]):
                 self.status = PlannerStatus.GOAL_REACHED
             else:
                 self.status = PlannerStatus.CRUISE
-        if self.status in (PlannerStatus.CRUISE, PlannerStatus.EMERGENCY_STOP):
-            stop = stop_primitive(t_s, state, cfg)
-            d_goal = float(np.linalg.norm(self.goal - state[0]))
-            if stopping_distance(stop) >= d_goal:
-                # RTIP.md: stop when the stopping distance reaches the goal distance
-                self._adopt(t_s, stop, state)
-                self.status = PlannerStatus.GOAL_STOP
+                self._branch_s = math.inf  # at rest: nothing scheduled
+        moving = (
+            PlannerStatus.CRUISE,
+            PlannerStatus.BACKUP_STOP,
+            PlannerStatus.EMERGENCY_STOP,
+        )
+        if self.status in moving:
+            if self._goal_stop(t_s, state, buffer_m):
                 replanned = True
             else:
-                replanned, search = self._replan(
-                    t_s, state, est, buffer_m, stop, force_replan or shifted
+                replanned, search, blocked = self._replan(
+                    t_s, state, est, buffer_m, force_replan or shifted
                 )
-        v_now = self._prims[-1].state(t_s)[1]
+        v_now = self.reference_state(t_s)[1]
         self._set_yaw(t_s, v_now)
         if replanned:
             self._counts["replans"] += 1
-        prim = self._prims[-1]
         cruising = self.status is PlannerStatus.CRUISE
+        prim = self.primitive
         direction = prim.direction.copy() if cruising else np.zeros(3)
         goal_dir = self.goal - state[0]
         gn = float(np.linalg.norm(goal_dir))
@@ -301,7 +482,7 @@ class RtipPlanner:
             t_s=float(t_s),
             latency_ms=(time.perf_counter() - wall0) * 1e3,
             replanned=replanned,
-            emergency=self.status is PlannerStatus.EMERGENCY_STOP,
+            emergency=self.status in (PlannerStatus.EMERGENCY_STOP, PlannerStatus.BACKUP_STOP),
             n_candidates_checked=search.n_checked,
             direction=direction,
             goal_path_clear=search.goal_free,
@@ -311,27 +492,64 @@ class RtipPlanner:
             clear_until_s=prim.t0_s + search.t_end_rel if cruising else float(t_s),
             reference_shifted=shifted,
             detour=bool(detour),
+            blocked=blocked,
+            branch_s=self._branch_s if cruising else float(t_s),
         )
         self.last_report = report
         return report
+
+    _now = -math.inf
+
+    def reference_state(self, t_s: float) -> np.ndarray:
+        """``(4, 3)`` reference position, velocity, acceleration, jerk at ``t_s`` (s)."""
+        k = bisect.bisect_right(self._from, t_s) - 1
+        return self._prims[max(k, 0)].state(t_s)
 
     # -------------------------------------------------------------- the steps
     def _shift_if_jumped(self, t_s: float, est: State) -> bool:
         """RTIP.md: if the estimate is > 0.5 m from the reference, shift by the jump.
 
-        Not during the take-off (not part of R-TIP): the vehicle may still sit on the
-        ground while the climb begins, and a shift there would change the cruise
-        altitude.
+        The committed plan (and its backup) moves with it. Not during the take-off (not
+        part of R-TIP): the vehicle may still sit on the ground while the climb begins,
+        and a shift there would change the cruise altitude.
         """
         if self.status is PlannerStatus.TAKEOFF:
             return False
-        p_ref = self._prims[-1].state(t_s)[0]
+        p_ref = self.reference_state(t_s)[0]
         delta = np.asarray(est.position, dtype=float) - p_ref
         if float(np.linalg.norm(delta)) <= self.config.shift_threshold_m:
             return False
-        self._push(t_s, self._prims[-1].translated(delta))
+        future = [(f, p) for f, p in zip(self._from, self._prims, strict=True) if f > t_s]
+        self._push(t_s, self.primitive.translated(delta))
+        for f, p in future:
+            self._push(f, p.translated(delta))
+        self._plan = _Plan(self._plan.base, self._plan.end_rel, self._plan.offset_m + delta)
         self._adopted_p = self._adopted_p + delta
         self._counts["reference_shifts"] += 1
+        return True
+
+    def _goal_stop(self, t_s: float, state: np.ndarray, buffer_m: float) -> bool:
+        """RTIP.md: stop when the stopping distance reaches the goal distance (stopped?).
+
+        The stop runs along the path being followed (a path stop started before the
+        committed backup's branch ends before the backup does, so inside certified
+        space); at rest or on a stop already, nothing is started.
+        """
+        cfg = self.config
+        prim = self.primitive
+        if self.status is not PlannerStatus.CRUISE or not isinstance(prim, Primitive):
+            return False
+        if float(np.linalg.norm(state[1])) < 1e-3:
+            return False
+        stop = PathStop.along(prim, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
+        d_goal = float(np.linalg.norm(self.goal - state[0]))
+        if stop.path_length_bound() < d_goal:
+            return False
+        self._push(t_s, stop)
+        self._plan = _Plan(prim, stop.sigma_at(stop.end_s), np.zeros(3))
+        self._branch_s = math.inf
+        self._adopted_p = state[0].copy()
+        self.status = PlannerStatus.GOAL_STOP
         return True
 
     def _replan(
@@ -340,18 +558,18 @@ class RtipPlanner:
         state: np.ndarray,
         est: State,
         buffer_m: float,
-        stop: Primitive,
         force: bool,
-    ) -> tuple[bool, _Search]:
-        """Steps 4-8: sample, cost, build, check, select (or stop).
+    ) -> tuple[bool, _Search, bool]:
+        """Steps 4-8: sample, cost, build, check, select; commit with a backup, or not.
 
-        Returns ``(replanned, search)``.
+        Returns ``(replanned, search, blocked)``: blocked when no candidate could be
+        committed to (the plan in force, certified, goes on).
         """
         cfg = self.config
         p = state[0]
         to_goal = self.goal - p
         d_goal = float(np.linalg.norm(to_goal))
-        g = to_goal / d_goal
+        g = to_goal / max(d_goal, 1e-9)
         yaw_cam = float(yaw_of(np.asarray(est.quat, dtype=float)))
         dirs = sample_directions(yaw_cam, cfg)
         with_goal = goal_in_view(g, yaw_cam, cfg)
@@ -360,54 +578,103 @@ class RtipPlanner:
         costs = direction_costs(dirs, g, self._last_dir, cfg)
         if with_goal:
             costs[0] = 0.0
-        cands = build_candidates(state, dirs, cfg)
-        length = min(cfg.sensor_range_m, d_goal)
-        # a stop along the path from the current speed must fit before any collision
-        speed = float(np.linalg.norm(state[1]))
-        d_stop = stopping_distance_along(
-            speed,
-            float(state[1] @ state[2]) / speed if speed > 1e-9 else 0.0,
-            a_stop=cfg.a_stop_mps2,
-            j_max=cfg.j_stop_mps3,
-        )
-        safe = max(cfg.safe_distance_m, d_stop + cfg.stop_margin_m)
-
-        current = self._prims[-1]
+        if not with_goal and d_goal < cfg.sensor_range_m:
+            # the goal is near but out of view: come to rest and turn toward it (yaw)
+            return self._stop_to_turn(t_s, state), _Search(), False
+        cands = build_candidates(state, dirs, cfg, speed_mps=approach_speed(d_goal, cfg))
+        # the whole sensor range, past the goal too: a goal stop may run beyond it
+        length = cfg.sensor_range_m
+        current = self.primitive
+        # a plan is lost only past the map's noise (its certificate used the full buffer)
+        plan_ok = self.plan_clear(t_s, buffer_m - cfg.map_noise_tolerance_m)
         flown = float(np.linalg.norm(p - self._adopted_p))
         keep_ok = (
             not force
+            and plan_ok
             and self.status is PlannerStatus.CRUISE
+            and isinstance(current, Primitive)
             and current.kind == "cruise"
             and flown < cfg.mem_distance_m
+            and self._branch_s - t_s > cfg.replan_lead_s
         )
         cur_cost = math.inf
         if keep_ok:
+            assert isinstance(current, Primitive)
             cur_cost = float(
                 direction_costs(current.direction[None, :], g, current.direction, cfg)[0]
             )
-        search = self._search(
-            t_s,
-            cands,
-            costs,
-            with_goal,
-            current if keep_ok else None,
-            cur_cost,
-            buffer_m,
-            length,
-            safe,
-        )
+        # starting inside the buffer (a point that came closer than it, within the
+        # tolerance above, or a vehicle shifted there): candidates may not get closer
+        start_clear = float(self.memory.distance(p[None, :], buffer_m + 1.0)[0])
+        check_buffer = min(buffer_m, max(start_clear - 1e-3, 0.0))
+        search = self._search(cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length)
         if search.chosen == -1:  # keep the current primitive
-            return False, search
+            return False, search, False
+        extends = t_s + search.backup_rel > self._branch_s + cfg.replan_min_gain_s
+        if (
+            search.chosen is not None
+            and not keep_ok
+            and plan_ok
+            and self.status is PlannerStatus.CRUISE
+            and isinstance(current, Primitive)
+            and current.kind == "cruise"
+            and not force
+            and not extends
+        ):
+            # the current plan still holds and the new candidate would not commit further:
+            # keep the plan (each switch steps the jerk, and with it the attitude rate)
+            return False, search, False
         if search.chosen is not None:
             k = search.chosen
             seg = Segments(*(x[k] for x in (cands.t, cands.p, cands.v, cands.a, cands.j)))
             prim = Primitive(float(t_s), seg, "cruise", dirs[k].copy())
-            self._adopt(t_s, prim, state)
+            self._adopt_with_backup(t_s, prim, state, search.backup_rel)
             self._last_dir = dirs[k].copy()
             self.status = PlannerStatus.CRUISE
-            return True, search
-        # nothing feasible: emergency stop (RTIP.md)
-        return self._emergency_stop(t_s, state, cands, dirs, search, stop, buffer_m), search
+            return True, search, False
+        if plan_ok:
+            return False, search, True  # the certified plan (and its backup) goes on
+        # the map changed under the plan: R-TIP's emergency stop, uncertified
+        stopped = self._emergency_stop(t_s, state, cands, dirs, search, buffer_m)
+        return stopped, search, True
+
+    def _stop_to_turn(self, t_s: float, state: np.ndarray) -> bool:
+        """Near the goal with the goal out of view: stop along the path (stopped?).
+
+        Not in RTIP.md, whose candidates span only the field of view: a vehicle next to
+        the goal but facing past it circles it. Here it stops along the path it follows
+        (within the committed backup's reach: a stop started earlier ends earlier on
+        the path) and, at rest, :meth:`_set_yaw` turns it toward the goal.
+        """
+        cfg = self.config
+        prim = self.primitive
+        if float(np.linalg.norm(state[1])) < 1e-3 or not isinstance(prim, Primitive):
+            return False
+        stop = PathStop.along(prim, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
+        end_rel = stop.sigma_at(stop.end_s)
+        if end_rel > self._plan.end_rel + 1e-9 or self._plan.base is not prim:
+            return False  # the committed backup stops it in certified space anyway
+        self._push(t_s, stop)
+        self._plan = _Plan(prim, end_rel, self._plan.offset_m)
+        self._branch_s = math.inf
+        self._adopted_p = state[0].copy()
+        return True
+
+    def _adopt_with_backup(
+        self, t_s: float, prim: Primitive, state: np.ndarray, backup_rel: float
+    ) -> None:
+        """Follow ``prim`` from ``t_s``, and its backup stop from ``t_s + backup_rel``."""
+        cfg = self.config
+        self._push(t_s, prim)
+        self._adopted_p = state[0].copy()
+        t_b = float(t_s) + max(float(backup_rel), 0.0)
+        stop = PathStop.along(prim, t_b, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
+        if t_b > t_s:
+            self._push(t_b, stop)
+        else:
+            self._push(t_s, stop)
+        self._plan = _Plan(prim, stop.sigma_at(stop.end_s), np.zeros(3))
+        self._branch_s = t_b
 
     def _emergency_stop(
         self,
@@ -416,156 +683,132 @@ class RtipPlanner:
         cands: Segments,
         dirs: np.ndarray,
         search: _Search,
-        stop: Primitive,
         buffer_m: float,
     ) -> bool:
-        """No feasible candidate: stop along the path with the most room (replanned?).
+        """The plan is no longer certified: stop along the path with the most room.
 
         RTIP.md decelerates each axis to rest, unchecked. Here the stop follows a path
         (:class:`~tubefly.planning.primitives.PathStop`), the one with the most room
         (clear length minus stopping distance; stops ending outside the altitude band
-        only as a last resort): the path being followed (checked again here) or a
-        candidate's (all were just checked). An ongoing stop is kept unless its path is
-        blocked and another has room: switching restarts the deceleration ramp, so a
-        blocked stop still decelerates best by going on. At rest the per-axis stop (a
-        hold) is used.
+        only as a last resort): the path being followed or a candidate's (all were just
+        checked). At rest the per-axis stop (a hold) is used. Only new points inside a
+        committed plan's buffer lead here (a wrong map: a pose error, a late return).
         """
         cfg = self.config
-        current = self._prims[-1]
-        stopping = self.status is PlannerStatus.EMERGENCY_STOP and current.kind == "stop"
-        room_now = -math.inf
-        if stopping:
-            room_now = self._stop_room(current, t_s, buffer_m)
-            if room_now >= 0.0:
-                return False
+        current = self.primitive
         options: list[tuple[float, Primitive | PathStop]] = []
         if float(np.linalg.norm(state[1])) > 1e-3:
-            if not stopping and isinstance(current, Primitive) and current.kind == "cruise":
+            if isinstance(current, PathStop):  # go on decelerating along it
+                options.append((self._stop_room(current, t_s, buffer_m), current))
+            elif current.kind == "cruise":
                 along = PathStop.along(current, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
                 options.append((self._stop_room(along, t_s, buffer_m), along))
             for k, clear in search.clear_all.items():
                 seg = Segments(*(x[k] for x in (cands.t, cands.p, cands.v, cands.a, cands.j)))
-                base = Primitive(float(t_s), seg, "cruise", dirs[k].copy())
-                along = PathStop.along(base, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
+                cand = Primitive(float(t_s), seg, "cruise", dirs[k].copy())
+                along = PathStop.along(cand, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
                 options.append((clear - along.path_length_bound(), along))
         scored = []
         for room, option in options:
             z_end = option.state(option.end_s)[0][2]
             in_band = cfg.z_min_m <= z_end <= cfg.z_max_m
             scored.append((room if in_band else room - 100.0, option))
-        best = max(scored, key=lambda x: x[0], default=(-math.inf, stop))
-        if stopping and best[0] < 0.0:
-            return False  # nothing better: keep decelerating
-        self._adopt(t_s, best[1], state)
-        if not stopping:
+        fallback = stop_primitive(t_s, state, cfg)
+        best = max(scored, key=lambda x: x[0], default=(-math.inf, fallback))
+        choice = best[1]
+        self._push(t_s, choice)
+        base = choice.base if isinstance(choice, PathStop) else choice
+        end_rel = (
+            choice.sigma_at(choice.end_s)
+            if isinstance(choice, PathStop)
+            else (choice.end_s - choice.t0_s)
+        )
+        self._plan = _Plan(base, end_rel, np.zeros(3))
+        self._branch_s = math.inf
+        self._adopted_p = state[0].copy()
+        if self.status is not PlannerStatus.EMERGENCY_STOP:
             self._counts["emergency_stops"] += 1
         self.status = PlannerStatus.EMERGENCY_STOP
         return True
 
-    def _stop_room(self, stop: Primitive | PathStop, t_s: float, buffer_m: float) -> float:
+    def _stop_room(self, stop: PathStop, t_s: float, buffer_m: float) -> float:
         """Clear length along the rest of a stop's path minus the length still to go, m."""
-        if isinstance(stop, PathStop):
-            base = stop.base.segments.translated(stop.offset_m)
-            tau0 = stop.sigma_at(t_s)
-            rest = stop.path_length_bound(from_s=t_s)
-        else:
-            base = stop.segments
-            tau0 = t_s - stop.t0_s
-            speed = float(np.linalg.norm(base.speed_bound()))
-            rest = speed * max(stop.end_s - t_s, 0.0)
+        base = stop.base.segments.translated(stop.offset_m)
+        tau0 = stop.sigma_at(t_s)
+        rest = stop.path_length_bound(from_s=t_s)
         if rest < 1e-3:
             return math.inf
         seg = Segments(*(x[None] for x in (base.t, base.p, base.v, base.a, base.j)))
         res = check_primitives(
             seg, np.array([tau0]), self.memory, buffer_m=buffer_m, length_m=rest,
             config=self.config, observe=np.zeros(1, dtype=bool),
+            fence=self.fence_for(buffer_m),
         )  # fmt: skip
         return float(res.clear_m[0]) - rest
 
     def _search(
         self,
-        t_s: float,
         cands: Segments,
         costs: np.ndarray,
         with_goal: bool,
-        current: Primitive | None,
+        keep_current: bool,
         cur_cost: float,
         buffer_m: float,
         length: float,
-        safe: float,
     ) -> _Search:
         """Steps 7-8: check candidates in cost order, in batches, and select.
 
         RTIP.md: candidates are tried in order of increasing cost; the first free one is
-        selected, otherwise the one of least finite cost. The current primitive is kept
-        while it stays clear (free), the distance flown on it is below ``mem_distance``
-        (``current`` is None otherwise) and the best new candidate does not beat it, so
-        only candidates cheaper than it are then checked. The goal candidate (index 0
-        when ``with_goal``) is always in the first batch (the clear-path Phi law needs
-        to know whether it is free). During an emergency stop, and after a search that
-        found no free candidate, all candidates are checked in one batch (fewer query
-        rounds when, as is likely, none is free).
+        selected, otherwise the one of least finite cost. A candidate is feasible only
+        if its backup fits (:func:`~tubefly.planning.check.check_primitives`): a stop
+        along it from its start ends inside the certified length (this replaces
+        RTIP.md's "collision closer than ``safe_distance``"). The current primitive is
+        kept (``keep_current``, already re-checked by :meth:`plan_clear`) unless a
+        cheaper candidate is free, so only those are then checked. The goal candidate
+        (index 0 when ``with_goal``) is always in the first batch (the clear-path Phi
+        law needs to know whether it is free). After a search that found no free
+        candidate, and while stopping, all candidates are checked in one batch.
         """
         out = _Search()
-        cache: dict[int, tuple[bool, float, float, float]] = {}
-        # during an emergency stop, or right after a search that found nothing free, a
-        # free candidate is unlikely: check all at once (fewer query rounds)
-        hard = self.status is PlannerStatus.EMERGENCY_STOP or self._nothing_free
+        cache: dict[int, tuple[bool, float, float, float, float]] = {}
+        hard = self.status is not PlannerStatus.CRUISE or self._nothing_free
         sizes = iter([] if hard else [*self.config.batch_sizes])
+        fence = self.fence_for(buffer_m)
 
         def next_size() -> int:
             return next(sizes, len(costs))
 
-        def run(idx: list[int], with_current: bool) -> tuple[bool, float, float] | None:
-            """Check candidates ``idx`` (and the current primitive); fill the cache."""
+        def run(idx: list[int]) -> None:
+            """Check candidates ``idx``; fill the cache."""
             sel = np.array(idx, dtype=np.int64)
-            seg, tau0 = subset_segments(cands, sel), np.zeros(len(sel))
-            dcost = costs[sel]
-            if with_current and current is not None:
-                cs = current.segments
-                seg = Segments(
-                    *(
-                        np.concatenate([x, y[None]])
-                        for x, y in zip(
-                            (seg.t, seg.p, seg.v, seg.a, seg.j),
-                            (cs.t, cs.p, cs.v, cs.a, cs.j),
-                            strict=True,
-                        )
-                    )
-                )
-                tau0 = np.append(tau0, t_s - current.t0_s)
-                dcost = np.append(dcost, cur_cost)
-            observe = np.ones(len(tau0), dtype=bool)
-            if with_current and current is not None:
-                observe[-1] = False  # certified when adopted; only new points matter
             res = check_primitives(
-                seg,
-                tau0,
+                subset_segments(cands, sel),
+                np.zeros(len(sel)),
                 self.memory,
                 buffer_m=buffer_m,
                 length_m=length,
                 config=self.config,
-                observe=observe,
+                fence=fence,
             )
-            band = within_altitude_band(seg, tau0, res.t_end_rel, self.config, floor_m=buffer_m)
-            total = candidate_costs(dcost, res, band, safe_m=safe, config=self.config)
-            ok = res.free & band
-            out.n_checked += len(tau0)
+            total = candidate_costs(costs[sel], res, config=self.config)
+            out.n_checked += len(sel)
+            if self.record_checks:
+                self._checked.append(
+                    (subset_segments(cands, sel), res.t_end_rel, res.free & np.isfinite(total))
+                )
             for i, k in enumerate(idx):
                 cache[k] = (
-                    bool(ok[i]),
+                    bool(res.free[i] and np.isfinite(total[i])),
                     float(total[i]),
                     float(res.clear_m[i]),
                     float(res.t_end_rel[i]),
+                    float(res.backup_t_rel[i]),
                 )
-            if with_current and current is not None:
-                return bool(ok[-1]), float(res.clear_m[-1]), float(res.t_end_rel[-1])
-            return None
 
         def first_free(order: list[int]) -> int | None:
             for pos, k in enumerate(order):
                 if k not in cache:
-                    run([m for m in order[pos:] if m not in cache][: next_size()], False)
+                    run([m for m in order[pos:] if m not in cache][: next_size()])
                 if cache[k][0]:
                     return k
             return None
@@ -576,24 +819,24 @@ class RtipPlanner:
                 out.goal_free = cache[0][0]
             if k is not None:
                 out.chosen = k
-                out.clear_m, out.t_end_rel = cache[k][2], cache[k][3]
+                out.clear_m, out.t_end_rel, out.backup_rel = cache[k][2:5]
             return out
 
         order = [int(k) for k in np.argsort(costs, kind="stable")]
-        if current is not None:
+        if keep_current:
             cheaper = [k for k in order if costs[k] < cur_cost]
             first = cheaper[: next_size()]
             if with_goal and 0 not in first:
                 first = [0, *first]
-            cur = run(first, True)
-            if cur is not None and cur[0]:
-                self._nothing_free = False
-                k = first_free(cheaper)
-                if k is not None:
-                    return finish(k)
-                finish(None)
-                out.chosen, out.clear_m, out.t_end_rel = -1, cur[1], cur[2]
-                return out
+            if first:
+                run(first)
+            self._nothing_free = False
+            k = first_free(cheaper)
+            if k is not None:
+                return finish(k)
+            finish(None)
+            out.chosen = -1
+            return out
         k = first_free(order)
         self._nothing_free = k is None
         if k is None:
@@ -601,39 +844,48 @@ class RtipPlanner:
             k = min(finite)[1] if finite else None
         return finish(k)
 
-    def _adopt(self, t_s: float, prim: Primitive | PathStop, state: np.ndarray) -> None:
-        """Follow ``prim`` from ``t_s`` on."""
-        self._push(t_s, prim)
-        self._adopted_p = state[0].copy()
-
     def _push(self, t_s: float, prim: Primitive | PathStop) -> None:
-        if self._from and self._from[-1] == t_s:
-            self._prims[-1] = prim
-        else:
-            self._from.append(float(t_s))
-            self._prims.append(prim)
+        """Follow ``prim`` from ``t_s`` on, dropping whatever was scheduled from then."""
+        while len(self._from) > 1 and self._from[-1] >= t_s:
+            self._from.pop()
+            self._prims.pop()
+        self._from.append(float(t_s))
+        self._prims.append(prim)
         if len(self._from) > _HISTORY:
             del self._from[:-_HISTORY], self._prims[:-_HISTORY]
             self._from[0] = -math.inf
 
     def _set_yaw(self, t_s: float, velocity: np.ndarray) -> None:
-        """Yaw toward the motion (RTIP.md); when stuck at rest in an emergency stop, scan.
+        """Yaw toward the motion (RTIP.md); when stuck at rest on a stop, scan.
 
-        Scanning (not in RTIP.md): at rest after an emergency stop with every candidate
-        blocked, R-TIP would wait forever, as its candidates only span the field of
-        view; turning in place at the yaw-rate limit (toward the goal's side first)
-        brings new directions into view until one is feasible.
+        Scanning (not in RTIP.md): at rest after a stop with every candidate blocked,
+        R-TIP would wait forever, as its candidates only span the field of view;
+        turning in place at the yaw-rate limit (toward the goal's side first) brings
+        new directions into view until one is feasible.
         """
         cfg = self.config
         yaw_now, _ = self._yaws[-1].at(t_s)
         stuck = (
-            self.status is PlannerStatus.EMERGENCY_STOP
-            and t_s >= self._prims[-1].end_s
+            self.status in (PlannerStatus.EMERGENCY_STOP, PlannerStatus.BACKUP_STOP)
+            and t_s >= self.primitive.end_s
             and float(np.linalg.norm(velocity)) < 1e-3
         )
-        if stuck:
+        p = self.reference_state(t_s)[0]
+        to_goal = self.goal - p
+        goal_heading = math.atan2(to_goal[1], to_goal[0])
+        turn = (
+            self.status is PlannerStatus.CRUISE
+            and float(np.linalg.norm(velocity)) < 1e-3
+            and float(np.linalg.norm(to_goal)) < cfg.sensor_range_m
+            # well into the view, not to its edge (where the estimate's noise keeps it out)
+            and abs(wrap_angle(goal_heading - yaw_now)) > 0.5 * math.radians(cfg.hfov_deg) - 0.2
+        )
+        if turn:  # at rest near the goal: face it (not in RTIP.md, see _stop_to_turn)
+            err = wrap_angle(goal_heading - yaw_now)
+            rate = math.copysign(cfg.yaw_rate_max_radps, err)
+            seg = YawSegment(t_s, yaw_now, rate, t_s + err / rate)
+        elif stuck:
             if self._scan_sign == 0.0:
-                p = self._prims[-1].state(t_s)[0]
                 err = wrap_angle(math.atan2(self.goal[1] - p[1], self.goal[0] - p[0]) - yaw_now)
                 self._scan_sign = 1.0 if err >= 0.0 else -1.0
             rate = self._scan_sign * cfg.yaw_rate_max_radps

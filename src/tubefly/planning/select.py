@@ -15,24 +15,18 @@ from tubefly.planning.primitives import (
 
 
 def candidate_costs(
-    dir_cost: np.ndarray,
-    check: CheckResult,
-    band_ok: np.ndarray,
-    *,
-    safe_m: float,
-    config: PlannerConfig,
+    dir_cost: np.ndarray, check: CheckResult, *, config: PlannerConfig
 ) -> np.ndarray:
     """Total cost of checked candidates, (n,): inf when infeasible.
 
-    RTIP.md: a collision closer than the safe distance makes a candidate infeasible; a
-    later one costs ``0.05 (sensor_distance - travelled)^2``; a free one costs its
-    direction cost. ``safe_m`` is the effective safe distance (module docstring).
+    RTIP.md: a free candidate costs its direction cost; one that collides later costs
+    ``0.05 (sensor_distance - travelled)^2`` more. Feasible means that its backup fits
+    (``check.backup_t_rel`` finite): a stop along it ends inside what was certified
+    (replacing RTIP.md's "collision closer than the safe distance is infeasible").
     """
-    late = config.late_collision_weight * (config.sensor_range_m - check.collision_m) ** 2
-    cost = np.where(
-        check.free, dir_cost, np.where(check.collision_m > safe_m, dir_cost + late, np.inf)
-    )
-    return np.where(band_ok, cost, np.inf)
+    late = config.late_collision_weight * (config.sensor_range_m - check.clear_m) ** 2
+    cost = np.where(check.free, dir_cost, dir_cost + late)
+    return np.where(np.isfinite(check.backup_t_rel), cost, np.inf)
 
 
 def stop_primitive(t_s: float, state: np.ndarray, config: PlannerConfig) -> Primitive:

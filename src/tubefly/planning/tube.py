@@ -191,7 +191,9 @@ class FixedPhiLaw(_RampedPhi):
         super().__init__(config.phi_fixed)
         self.config = config
 
-    def update(self, t_s: float, n_obstacles: int, goal_path_clear: bool) -> float:
+    def update(
+        self, t_s: float, n_obstacles: int, goal_path_clear: bool, *, squeeze: bool = False
+    ) -> float:
         """Phi (m/s) at ``t_s``; the inputs are ignored (and so is ``initial``)."""
         return self._commit(t_s, self.config.phi_fixed, 1.0)
 
@@ -218,9 +220,17 @@ class CountPhiLaw(_RampedPhi):
         super().__init__(config.phi_min if config.initial is None else config.initial)
         self.config = config
 
-    def update(self, t_s: float, n_obstacles: int, goal_path_clear: bool) -> float:
-        """Phi (m/s) at ``t_s`` after seeing ``n_obstacles``; ``goal_path_clear`` unused."""
-        return self._commit(t_s, phi_of_count(n_obstacles, self.config), self.config.phi_rate_max)
+    def update(
+        self, t_s: float, n_obstacles: int, goal_path_clear: bool, *, squeeze: bool = False
+    ) -> float:
+        """Phi (m/s) at ``t_s`` after seeing ``n_obstacles``; ``goal_path_clear`` unused.
+
+        ``squeeze``: the planner could commit to no candidate; the target is ``phi_min``
+        (clutter tightens the layer; not in the paper).
+        """
+        c = self.config
+        target = c.phi_min if squeeze else phi_of_count(n_obstacles, c)
+        return self._commit(t_s, target, c.phi_rate_max)
 
 
 class ClearPathPhiLaw(_RampedPhi):
@@ -241,14 +251,18 @@ class ClearPathPhiLaw(_RampedPhi):
         self.clear_count = 0
         self.target = self.phi
 
-    def update(self, t_s: float, n_obstacles: int, goal_path_clear: bool) -> float:
+    def update(
+        self, t_s: float, n_obstacles: int, goal_path_clear: bool, *, squeeze: bool = False
+    ) -> float:
         """Phi (m/s) at ``t_s``; ``n_obstacles`` unused.
 
         ``target`` follows the authors' discrete law exactly (one step of ``p_dot`` per
-        cloud); Phi(t) ramps to it within one ``cloud_period_s``.
+        cloud); Phi(t) ramps to it within one ``cloud_period_s``. ``squeeze`` (nothing
+        could be committed to) counts as a cloud that is not clear.
         """
         c = self.config
-        self.clear_count = self.clear_count + 1 if goal_path_clear else 0
+        clear = goal_path_clear and not squeeze
+        self.clear_count = self.clear_count + 1 if clear else 0
         step = c.p_dot if self.clear_count > c.clear_clouds else -c.p_dot
         self.target = min(max(self.target + step, c.phi_min), c.phi_max)
         return self._commit(t_s, self.target, c.p_dot / c.cloud_period_s)

@@ -471,6 +471,26 @@ class DepthCamera:
     ) -> DepthFrame:
         """One frame: rays cast from the true pose, cloud built with the estimated pose.
 
+        See :meth:`render_with_hits`, of which this is the frame alone.
+        """
+        frame, _ = self.render_with_hits(
+            world, true_position, true_quat, est_position, est_quat, rng, stamp=stamp
+        )
+        return frame
+
+    def render_with_hits(
+        self,
+        world: World | WorldGeometry,
+        true_position: np.ndarray,
+        true_quat: np.ndarray,
+        est_position: np.ndarray,
+        est_quat: np.ndarray,
+        rng: np.random.Generator | None,
+        *,
+        stamp: float = 0.0,
+    ) -> tuple[DepthFrame, np.ndarray]:
+        """One frame: rays cast from the true pose, cloud built with the estimated pose.
+
         Args:
             world: the world (or its :attr:`World.geometry`).
             true_position: (3,) true body position, m, world frame.
@@ -482,10 +502,12 @@ class DepthCamera:
             stamp: capture time, s.
 
         Returns:
-            The :class:`DepthFrame`.
+            The :class:`DepthFrame`, and the truth of what each pixel's ray met ((H, W):
+            a pole index, ``HIT_GROUND`` or ``HIT_NONE``; noise and dropouts aside), for
+            metrics only: flight software gets the frame alone.
         """
         c = self.config
-        t, _ = self._cast_ranges(world, true_position, true_quat)
+        t, hit = self._cast_ranges(world, true_position, true_quat)
         n_rays = t.shape[0]
         if rng is None:
             normal = uniform = np.zeros(n_rays)
@@ -507,9 +529,10 @@ class DepthCamera:
             R_est,
             origin_est,
         )
-        return DepthFrame(
+        frame = DepthFrame(
             stamp=float(stamp),
             depth=depth.reshape(self.height, self.width),
             points_world=points,
             origin_world=origin_est,
         )
+        return frame, hit.reshape(self.height, self.width)

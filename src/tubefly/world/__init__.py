@@ -1,4 +1,8 @@
-"""Pole forests (world 1 and 2 of the paper, world files) and collision truth.
+"""Pole forests (world 1 and 2 of the paper, the thicket generator, world files) and truth.
+
+Presets are registered in :data:`~tubefly.world.forest.PRESETS` by name: ``world1`` and
+``world2`` by :mod:`tubefly.world.forest`, ``thicket`` (out-of-distribution forests) by
+this package's import of :mod:`tubefly.world.thicket`.
 
 The click command ``tubefly world`` lives in :mod:`tubefly.commands.world` (not imported
 here, so the simulator does not pull in click, rich or matplotlib).
@@ -19,6 +23,9 @@ from tubefly.world.forest import (
     world1,
     world2,
 )
+from tubefly.world.thicket import thicket
+
+PRESETS.setdefault("thicket", thicket)
 
 __all__ = [
     "POLE_HEIGHT_M",
@@ -35,6 +42,7 @@ __all__ = [
     "load_world",
     "preset",
     "save_world",
+    "thicket",
     "world1",
     "world2",
 ]
