@@ -66,7 +66,11 @@ def test_points_far_behind_are_forgotten() -> None:
     add_frame(m, cam, world, 0.0, np.array([0.0, 0.0, 1.5]))
     assert len(m.points()) > 100
     # the camera moves 20 m away (seeing only the ground there): the wall is forgotten
-    add_frame(m, cam, world, 1.0, np.array([-15.0, 0.0, 1.5]), np.array([0.0, 0.0, 0.0, 1.0]))
+    # (far chunks go when chunks are next combined, every few seals)
+    for k in range(4):
+        add_frame(
+            m, cam, world, 1.0 + k, np.array([-15.0, 0.0, 1.5]), np.array([0.0, 0.0, 0.0, 1.0])
+        )
     assert len(m.points()) > 0 and (m.points()[:, 0] < -5.0).all()
 
 

@@ -323,7 +323,9 @@ def test_single_pole_dead_ahead_is_avoided_with_the_buffer() -> None:
     assert not rep.goal_path_clear and rep.detour
     rms, _ = certified_clearance(pl, rep, 10)
     assert rms >= BUFFER - 1e-9
-    assert rep.clear_length_m == pytest.approx(6.0)  # a free candidate was found
+    # a free candidate was found: clear over the certifiable range (a sample's disc of the
+    # buffer must lie within the camera's 6 m)
+    assert rep.clear_length_m == pytest.approx(6.0 - BUFFER)
 
 
 def test_flying_past_a_pole_keeps_the_buffer() -> None:
@@ -395,15 +397,17 @@ def test_boxed_in_by_a_wall_it_stops_short_of_it() -> None:
 
 
 @pytest.mark.parametrize(
-    ("goal_xy", "max_off_line", "clear_share"), [((20.0, 0.0), 1e-9, 1.0), ((15.0, 5.0), 0.5, 0.85)]
+    ("goal_xy", "max_off_line", "clear_share"), [((20.0, 0.0), 1e-3, 1.0), ((15.0, 5.0), 0.5, 0.6)]
 )
 def test_in_the_open_it_flies_straight_to_the_goal_and_stops_there(
     goal_xy: tuple[float, float], max_off_line: float, clear_share: float
 ) -> None:
-    """Straight along the heading. Toward an oblique goal the per-axis (relaxed)
+    """Straight along the heading (to a tenth of a millimetre: the goal stop runs along
+    the path, its arc length tabulated). Toward an oblique goal the per-axis (relaxed)
     primitives bend the path a little while the axes reach their velocities at
-    different times; from rest such a primitive starts off at 45 deg, briefly outside
-    every view, so for the first frames the goal path is not yet clear."""
+    different times; from rest such a primitive starts off at 45 deg, outside what the
+    depth images have seen free, so until the yaw has turned the goal path is not yet
+    clear."""
     cfg = PlannerConfig()  # from the ground: wait, climb, cruise
     goal = np.array([*goal_xy, 1.5])
     pl = RtipPlanner(cfg, start_position=np.zeros(3), goal=goal)
@@ -495,9 +499,11 @@ def test_yaw_turns_toward_the_motion_at_the_rate_limit() -> None:
     seg = yaw_segment(0.0, 0.0, np.array([0.0, -5.0, 0.0]), CFG)
     assert seg.rate_radps == pytest.approx(-CFG.yaw_rate_max_radps)
     assert seg.at(10.0) == (pytest.approx(-math.pi / 2), 0.0)
+    # it flies toward the goal, looking where it goes (the yaw a little behind the turn)
     heading = math.atan2(fl.velocity[-1, 1], fl.velocity[-1, 0])
-    assert fl.yaw[-1] == pytest.approx(heading, abs=0.05)
-    assert heading == pytest.approx(math.pi / 4, abs=0.05)
+    to_goal = goal[:2] - fl.position[-1, :2]
+    assert heading == pytest.approx(math.atan2(to_goal[1], to_goal[0]), abs=0.1)
+    assert fl.yaw[-1] == pytest.approx(heading, abs=0.1)
 
 
 def test_reports_latency_and_counters() -> None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tubefly.planning.config import PlannerStatus, PlanReport
+from tubefly.planning.map import DepthView
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.rotation import quat_from_yaw
 from tubefly.types import Reference, State
@@ -77,6 +78,43 @@ def synthetic_pole_cloud(
             np.minimum(depth, t, out=depth)
     ok = depth <= max_range_m
     return o + np.stack([dx[ok], dy[ok], dz[ok]], axis=1) * depth[ok, None]
+
+
+def synthetic_view(
+    origin_m: np.ndarray,
+    yaw_rad: float,
+    poles_xyr: np.ndarray,
+    *,
+    width_px: int = 64,
+    height_px: int = 48,
+    hfov_deg: float = 60.0,
+    max_range_m: float = 6.0,
+    stamp_s: float = 0.0,
+) -> tuple[np.ndarray, DepthView]:
+    """The cloud of :func:`synthetic_pole_cloud` and its depth image as a view.
+
+    The camera's optical frame (x right, y down, z forward) in W for heading ``yaw_rad``
+    has columns ``(sin yaw, -cos yaw, 0)``, ``(0, 0, -1)`` and ``(cos yaw, sin yaw, 0)``;
+    the z-depth of a pixel is its ray parameter (unit forward component). Pixels without
+    a return within ``max_range_m`` are NaN.
+    """
+    o = np.asarray(origin_m, dtype=float)
+    points = synthetic_pole_cloud(
+        o, yaw_rad, poles_xyr, width_px=width_px, height_px=height_px, hfov_deg=hfov_deg,
+        max_range_m=max_range_m,
+    )  # fmt: skip
+    f = 0.5 * width_px / math.tan(0.5 * math.radians(hfov_deg))
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    R = np.array([[s, 0.0, c], [-c, 0.0, s], [0.0, -1.0, 0.0]])
+    # z-depth of each return: its offset along the optical axis
+    depth = np.full(width_px * height_px, np.nan)
+    rel = (points - o) @ R  # optical coordinates of each return, row-major pixel order
+    u = np.floor(f * rel[:, 0] / rel[:, 2] + 0.5 * width_px).astype(np.int64)
+    v = np.floor(f * rel[:, 1] / rel[:, 2] + 0.5 * height_px).astype(np.int64)
+    ok = (u >= 0) & (u < width_px) & (v >= 0) & (v < height_px)
+    depth[v[ok] * width_px + u[ok]] = rel[ok, 2]
+    view = DepthView(stamp_s, depth.reshape(height_px, width_px), R, o.copy(), f, max_range_m)
+    return points, view
 
 
 def random_forest(
@@ -145,9 +183,9 @@ def fly_synthetic(
     for k in range(n + 1):
         t = t0_s + k / camera_hz
         ref = planner.reference(t)
-        cloud = synthetic_pole_cloud(ref.position, ref.yaw, poles_xyr)
+        cloud, view = synthetic_view(ref.position, ref.yaw, poles_xyr, stamp_s=t)
         rep = planner.on_cloud(
-            t, cloud, _est_from_reference(ref), buffer_m, force_replan=force_replan
+            t, cloud, _est_from_reference(ref), buffer_m, view=view, force_replan=force_replan
         )
         reports.append(rep)
         for i in range(sub):

@@ -356,7 +356,7 @@ def _backup_times(
     clear: np.ndarray,
     t_end: np.ndarray,
     config: PlannerConfig,
-    n_eval: int = 64,
+    n_eval: int = 40,
 ) -> np.ndarray:
     """Latest grid time from which a stop along the path fits the certified length, s.
 

@@ -74,7 +74,8 @@ class PlannerConfig(StrictModel):
             ones made a vehicle wedged between poles twitch forward instead of turning
             in place to look for a way out).
         replan_lead_s: the current primitive is searched afresh once its backup's branch
-            time is this close, s (assumed 0.5).
+            time is this close, s (assumed 0.3: about 20 frames to find a way on before
+            the backup takes over).
         map_noise_tolerance_m: a committed plan is lost (an emergency stop) only when a
             kept point comes closer than the buffer minus this, m (assumed 0.05: the depth
             noise k z^2 is 5 cm at 6 m, so a pole seen again from nearer moves by about
@@ -163,7 +164,7 @@ class PlannerConfig(StrictModel):
     late_collision_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     backup_margin_m: float = Field(0.2, ge=0.0, allow_inf_nan=False)
     min_commit_s: float = Field(0.25, ge=0.0, allow_inf_nan=False)
-    replan_lead_s: float = Field(0.5, ge=0.0, allow_inf_nan=False)
+    replan_lead_s: float = Field(0.3, ge=0.0, allow_inf_nan=False)
     replan_min_gain_s: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     map_noise_tolerance_m: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     mem_distance_m: float = Field(2.9, ge=0.0, allow_inf_nan=False)

@@ -36,7 +36,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, typed, types
 
 from tubefly.planning.memory import StoredCloud, build_cloud
 
@@ -119,14 +119,82 @@ def observed_nb(
     return out
 
 
+@njit(cache=True)
+def _insert_new(keys: np.ndarray, seen: dict) -> np.ndarray:
+    """Mark which of ``keys`` are not in ``seen`` yet, and insert them (a compiled set)."""
+    new = np.zeros(keys.shape[0], dtype=np.bool_)
+    for i in range(keys.shape[0]):
+        k = keys[i]
+        if k not in seen:
+            seen[k] = True
+            new[i] = True
+    return new
+
+
+@njit(cache=True)
+def _remove(keys: np.ndarray, seen: dict) -> None:
+    """Forget ``keys`` (those of a forgotten chunk)."""
+    for i in range(keys.shape[0]):
+        seen.pop(keys[i], False)
+
+
+class _NewestOnly:
+    """The map as seen by a re-check of a committed plan: only the newest cloud's points.
+
+    Every point entered the map as part of a newest cloud, and every cloud is checked
+    against the plan in force when it arrives, so a plan certified against the whole map
+    stays certified unless a newest cloud says otherwise.
+    """
+
+    def __init__(self, cloud: StoredCloud | None) -> None:
+        self._clouds = [] if cloud is None or cloud.tree is None else [cloud]
+
+    def clouds(self) -> list[StoredCloud]:
+        """The newest cloud (or nothing)."""
+        return self._clouds
+
+    def distance(self, query_world: np.ndarray, upper_bound_m: float = np.inf) -> np.ndarray:
+        """Distance to the newest cloud's nearest point, m, capped (see PlannerMap)."""
+        return _distance(self._clouds, query_world, upper_bound_m)
+
+    def observed(self, query_world: np.ndarray, **_: object) -> np.ndarray:
+        """Everything (a re-check keeps no observed-space cut)."""
+        return np.ones(len(np.asarray(query_world).reshape(-1, 3)), dtype=bool)
+
+
+def _distance(
+    clouds: list[StoredCloud], query_world: np.ndarray, upper_bound_m: float
+) -> np.ndarray:
+    """Nearest-point distance over several trees, capped; trees beyond the cap skipped."""
+    q = np.asarray(query_world, dtype=float).reshape(-1, 3)
+    ub = float(upper_bound_m)
+    best = np.full(len(q), ub)
+    if len(q) == 0:
+        return best
+    qlo, qhi = q.min(axis=0).tolist(), q.max(axis=0).tolist()
+    for cloud in clouds:
+        if cloud.tree is None:
+            continue
+        gap2 = 0.0
+        for lo, hi, a, b in zip(cloud.box[0], cloud.box[1], qlo, qhi, strict=True):
+            g = max(lo - b, a - hi, 0.0)
+            gap2 += g * g
+        if gap2 > ub * ub:
+            continue
+        d, _ = cloud.tree.query(q, k=1, distance_upper_bound=ub)
+        np.minimum(best, d, out=best)
+    return best
+
+
 class PlannerMap:
     """Persistent local map: obstacle points kept while they matter, and views of free space.
 
     Args:
         voxel_m: one kept point per cube of this side, m (assumed 0.05: below the
             camera's pixel spacing beyond 3 m).
-        chunk_period_s: points new for this long become a chunk (a k-d tree), s (assumed
-            0.25).
+        chunk_period_s: points new for this long become a chunk, s (assumed 1: the
+            chunks' tree is rebuilt then, a few ms for the 10-20 thousand points kept in a
+            forest; meanwhile the fresh points have a tree of their own).
         keep_radius_m: chunks and views farther than this from the camera (horizontally)
             are forgotten, m (assumed 12: twice the sensor range).
         max_views: depth images kept (assumed 64).
@@ -139,7 +207,7 @@ class PlannerMap:
         self,
         *,
         voxel_m: float = 0.05,
-        chunk_period_s: float = 0.25,
+        chunk_period_s: float = 1.0,
         keep_radius_m: float = 12.0,
         max_views: int = 64,
         view_min_motion_m: float = 0.25,
@@ -154,11 +222,13 @@ class PlannerMap:
         self.view_min_motion_m = float(view_min_motion_m)
         self.view_min_turn_rad = float(view_min_turn_rad)
         self.newest: StoredCloud | None = None
-        self._chunks: list[tuple[StoredCloud, np.ndarray]] = []  # (cloud, its voxel keys)
+        self._chunks: list[tuple[np.ndarray, np.ndarray]] = []  # (points, their voxel keys)
         self._fresh: list[np.ndarray] = []
         self._fresh_keys: list[np.ndarray] = []
         self._fresh_cloud: StoredCloud | None = None
-        self._keys: set[int] = set()
+        self._keys = typed.Dict.empty(types.int64, types.boolean)
+        self._combined: StoredCloud | None = None  # one tree over the combined chunks
+        self._origin: np.ndarray | None = None
         self._last_chunk_s = -math.inf
         self._poses: list[tuple[np.ndarray, float]] = []  # frustum fallback: cloud poses
         self._depths: np.ndarray | None = None
@@ -189,11 +259,10 @@ class PlannerMap:
             pts = cloud.tree.data
             keys = self._voxel_keys(pts)
             keys, first = np.unique(keys, return_index=True)
-            new = np.fromiter((k not in self._keys for k in keys.tolist()), bool, len(keys))
+            new = _insert_new(keys, self._keys)
             if new.any():
                 self._fresh.append(pts[first[new]])
                 self._fresh_keys.append(keys[new])
-                self._keys.update(keys[new].tolist())
                 self._fresh_cloud = None
         if stamp_s - self._last_chunk_s >= self.chunk_period_s:
             self._seal_chunk(stamp_s)
@@ -203,7 +272,7 @@ class PlannerMap:
         if view is not None:
             self._add_view(view, yaw_rad)
         if origin_m is not None:
-            self._forget_far(np.asarray(origin_m, dtype=float))
+            self._origin = np.asarray(origin_m, dtype=float)
 
     def _voxel_keys(self, pts: np.ndarray) -> np.ndarray:
         """One int64 per voxel (21 bits an axis, offset so that +-50 km fits)."""
@@ -211,13 +280,23 @@ class PlannerMap:
         return (cell[:, 0] << 42) | (cell[:, 1] << 21) | cell[:, 2]
 
     def _seal_chunk(self, stamp_s: float) -> None:
+        """The points new for a chunk period become a chunk; far chunks are forgotten.
+
+        Chunks are kept as arrays and queried through one tree over all of them (rebuilt
+        here), so a query visits three trees: the chunks', the fresh points', the newest.
+        """
         self._last_chunk_s = float(stamp_s)
-        if not self._fresh:
-            return
-        pts = np.concatenate(self._fresh)
-        keys = np.concatenate(self._fresh_keys)
-        self._chunks.append((build_cloud(stamp_s, pts), keys))
-        self._fresh, self._fresh_keys, self._fresh_cloud = [], [], None
+        changed = bool(self._fresh)
+        if self._fresh:
+            pts = np.concatenate(self._fresh)
+            keys = np.concatenate(self._fresh_keys)
+            self._chunks.append((pts, keys))
+            self._fresh, self._fresh_keys, self._fresh_cloud = [], [], None
+        if self._origin is not None:
+            changed |= self._forget_far(self._origin)
+        if changed:
+            parts = [pts for pts, _ in self._chunks]
+            self._combined = build_cloud(stamp_s, np.concatenate(parts)) if parts else None
 
     def _add_view(self, view: DepthView, yaw_rad: float | None) -> None:
         origin = np.asarray(view.origin_m, dtype=float)
@@ -244,23 +323,26 @@ class PlannerMap:
         self._newest_view = slot
         self._n_views = min(max(self._n_views, slot + 1), self.max_views)
 
-    def _forget_far(self, origin: np.ndarray) -> None:
+    def _forget_far(self, origin: np.ndarray) -> bool:
+        """Drop the chunks whose box is farther than the keep radius; whether any was."""
         r = self.keep_radius_m
         kept = []
-        for cloud, keys in self._chunks:
-            lo, hi = cloud.lo, cloud.hi
+        for pts, keys in self._chunks:
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
             gx = max(lo[0] - origin[0], origin[0] - hi[0], 0.0)
             gy = max(lo[1] - origin[1], origin[1] - hi[1], 0.0)
             if gx * gx + gy * gy > r * r:
-                self._keys.difference_update(keys.tolist())
+                _remove(keys, self._keys)
             else:
-                kept.append((cloud, keys))
+                kept.append((pts, keys))
+        dropped = len(kept) < len(self._chunks)
         self._chunks = kept
+        return dropped
 
     # ------------------------------------------------------------------ queries
     def clouds(self) -> list[StoredCloud]:
-        """Every tree of the map: the chunks, the fresh points and the newest cloud."""
-        out = [c for c, _ in self._chunks]
+        """Every tree of the map: the chunks' (combined), the fresh points', the newest."""
+        out = [] if self._combined is None else [self._combined]
         if self._fresh:
             if self._fresh_cloud is None:
                 self._fresh_cloud = build_cloud(self._last_chunk_s, np.concatenate(self._fresh))
@@ -271,7 +353,7 @@ class PlannerMap:
 
     def points(self) -> np.ndarray:
         """Every kept point, (n, 3) m, W (tests and plots; the newest cloud not repeated)."""
-        parts = [c.tree.data for c, _ in self._chunks if c.tree is not None] + self._fresh
+        parts = [pts for pts, _ in self._chunks] + self._fresh
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
     @property
@@ -287,24 +369,11 @@ class PlannerMap:
             upper_bound_m: cap of the result, m (> 0); trees whose box is farther than
                 it from every query point are skipped.
         """
-        q = np.asarray(query_world, dtype=float).reshape(-1, 3)
-        ub = float(upper_bound_m)
-        best = np.full(len(q), ub)
-        if len(q) == 0:
-            return best
-        qlo, qhi = q.min(axis=0).tolist(), q.max(axis=0).tolist()
-        for cloud in self.clouds():
-            if cloud.tree is None:
-                continue
-            gap2 = 0.0
-            for lo, hi, a, b in zip(cloud.box[0], cloud.box[1], qlo, qhi, strict=True):
-                g = max(lo - b, a - hi, 0.0)
-                gap2 += g * g
-            if gap2 > ub * ub:
-                continue
-            d, _ = cloud.tree.query(q, k=1, distance_upper_bound=ub)
-            np.minimum(best, d, out=best)
-        return best
+        return _distance(self.clouds(), query_world, upper_bound_m)
+
+    def newest_only(self) -> _NewestOnly:
+        """The newest cloud alone, with this interface: for re-checking committed plans."""
+        return _NewestOnly(self.newest)
 
     def observed(
         self,
@@ -336,13 +405,13 @@ class PlannerMap:
                 self._newest_view,
             )
         elif self._poses:
-            seen = np.zeros(len(q), dtype=bool)
-            cos_half = math.cos(half_fov_rad)
-            for origin, yaw in self._poses:
-                dx, dy = q[:, 0] - origin[0], q[:, 1] - origin[1]
-                dist = np.hypot(dx, dy)
-                along = dx * math.cos(yaw) + dy * math.sin(yaw)
-                seen |= (dist <= range_m) & (along >= cos_half * dist)
+            origins = np.array([o for o, _ in self._poses])
+            yaws = np.array([y for _, y in self._poses])
+            dx = q[:, None, 0] - origins[None, :, 0]
+            dy = q[:, None, 1] - origins[None, :, 1]
+            dist = np.hypot(dx, dy)
+            along = dx * np.cos(yaws)[None, :] + dy * np.sin(yaws)[None, :]
+            seen = ((dist <= range_m) & (along >= math.cos(half_fov_rad) * dist)).any(axis=1)
         else:
             return np.ones(len(q), dtype=bool)
         if self._poses:

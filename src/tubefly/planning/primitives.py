@@ -707,12 +707,11 @@ class PathStop:
         sp = max(float(np.linalg.norm(b[1])), 1e-9)
         s1 = u / sp
         s2 = (du - float(b[1] @ b[2]) / sp * s1 * s1) / sp
-        s3 = ddu / sp
         out = np.empty((4, 3))
         out[0] = b[0] + self.offset_m
         out[1] = b[1] * s1
         out[2] = b[2] * s1 * s1 + b[1] * s2
-        out[3] = b[3] * s1**3 + 3.0 * b[2] * s1 * s2 + b[1] * s3
+        out[3] = b[3] * s1**3 + 3.0 * b[2] * s1 * s2 + b[1] * ddu / sp
         return out
 
     def evaluate(self, t_s: np.ndarray | float) -> tuple[np.ndarray, ...]:

@@ -151,6 +151,7 @@ from tubefly.planning.primitives import (
     PathStop,
     Primitive,
     Segments,
+    stopping_distance_along,
 )
 from tubefly.planning.select import candidate_costs, stop_primitive
 from tubefly.planning.yaw import YawSegment, yaw_segment
@@ -336,14 +337,16 @@ class RtipPlanner:
         fhi = np.array([hi[0] - b, hi[1] - b, min(self.config.z_max_m, hi[2] - b)])
         return flo, fhi
 
-    def plan_clear(self, t_s: float, buffer_m: float) -> bool:
+    def plan_clear(self, t_s: float, buffer_m: float, *, newest_only: bool = False) -> bool:
         """Whether the committed plan, from ``t_s`` (s) to rest, keeps ``buffer_m`` (m).
 
         The rest of the plan's path is checked like a candidate (sphere tracing against
         every kept point, and the fence for that buffer), without the observed-space
-        cut: it was observed when it was certified. Used to re-check the plan against
-        new points, and before the boundary layer may widen (a thicker tube needs a
-        larger buffer along the path already committed to).
+        cut: it was observed when it was certified. Used before the boundary layer may
+        widen (a thicker tube needs a larger buffer along the path already committed
+        to), and, against the newest cloud only (``newest_only``: every point reaches the
+        map as part of a newest cloud, and each is checked against the plan in force),
+        to re-check the plan every cycle.
         """
         plan = self._plan
         base = plan.base
@@ -359,8 +362,21 @@ class RtipPlanner:
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         if length < 1e-3:
             return self._point_clear(pts[0], buffer_m)
+        memory = (
+            self.memory.newest_only()
+            if newest_only and isinstance(self.memory, PlannerMap)
+            else self.memory
+        )
+        # most frames: no point anywhere near the samples (spheres between them overlap)
+        gap = float(np.max(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        near = memory.distance(pts, buffer_m + gap + 1e-3)
+        if float(near.min()) > buffer_m + 0.5 * gap:
+            lo, hi = self.fence_for(buffer_m)
+            out = np.maximum(np.maximum(lo - pts, pts - hi), 0.0)
+            if bool(np.all(out <= out[:1] + 1e-9)):
+                return True
         res = check_primitives(
-            one, np.array([tau]), self.memory, buffer_m=buffer_m, length_m=length + 0.05,
+            one, np.array([tau]), memory, buffer_m=buffer_m, length_m=length + 0.05,
             config=self.config, observe=np.zeros(1, dtype=bool),
             fence=self.fence_for(buffer_m),
         )  # fmt: skip
@@ -539,12 +555,17 @@ class RtipPlanner:
         prim = self.primitive
         if self.status is not PlannerStatus.CRUISE or not isinstance(prim, Primitive):
             return False
-        if float(np.linalg.norm(state[1])) < 1e-3:
+        speed = float(np.linalg.norm(state[1]))
+        if speed < 1e-3:
             return False
-        stop = PathStop.along(prim, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
         d_goal = float(np.linalg.norm(self.goal - state[0]))
-        if stop.path_length_bound() < d_goal:
-            return False
+        a_t = float(state[1] @ state[2]) / speed
+        if (
+            stopping_distance_along(speed, a_t, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
+            < d_goal
+        ):
+            return False  # the stop along the path covers exactly this distance
+        stop = PathStop.along(prim, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
         self._push(t_s, stop)
         self._plan = _Plan(prim, stop.sigma_at(stop.end_s), np.zeros(3))
         self._branch_s = math.inf
@@ -575,6 +596,11 @@ class RtipPlanner:
         with_goal = goal_in_view(g, yaw_cam, cfg)
         if with_goal:
             dirs = np.vstack([g[None, :], dirs])
+        current = self.primitive
+        if isinstance(current, Primitive) and current.kind == "cruise":
+            # the current direction too (not in RTIP.md): from a state on its profile the
+            # same velocity change continues it exactly, so extending it steps no jerk
+            dirs = np.vstack([dirs, current.direction[None, :]])
         costs = direction_costs(dirs, g, self._last_dir, cfg)
         if with_goal:
             costs[0] = 0.0
@@ -582,11 +608,12 @@ class RtipPlanner:
             # the goal is near but out of view: come to rest and turn toward it (yaw)
             return self._stop_to_turn(t_s, state), _Search(), False
         cands = build_candidates(state, dirs, cfg, speed_mps=approach_speed(d_goal, cfg))
-        # the whole sensor range, past the goal too: a goal stop may run beyond it
-        length = cfg.sensor_range_m
+        # the range that can be certified (a sample's disc must lie within the camera's
+        # range), past the goal too: a goal stop may run beyond it
+        length = max(cfg.sensor_range_m - self._observed_margin(buffer_m), 1.0)
         current = self.primitive
         # a plan is lost only past the map's noise (its certificate used the full buffer)
-        plan_ok = self.plan_clear(t_s, buffer_m - cfg.map_noise_tolerance_m)
+        plan_ok = self.plan_clear(t_s, buffer_m - cfg.map_noise_tolerance_m, newest_only=True)
         flown = float(np.linalg.norm(p - self._adopted_p))
         keep_ok = (
             not force
@@ -637,6 +664,11 @@ class RtipPlanner:
         # the map changed under the plan: R-TIP's emergency stop, uncertified
         stopped = self._emergency_stop(t_s, state, cands, dirs, search, buffer_m)
         return stopped, search, True
+
+    def _observed_margin(self, buffer_m: float) -> float:
+        """The disc around a sample that must be seen free for it to be observed, m."""
+        cfg = self.config
+        return cfg.observed_margin_fraction * buffer_m if cfg.observed_only else 0.0
 
     def _stop_to_turn(self, t_s: float, state: np.ndarray) -> bool:
         """Near the goal with the goal out of view: stop along the path (stopped?).
