@@ -186,15 +186,20 @@ def _distance(
     return best
 
 
+_COMBINE_EVERY = 4
+"""The chunks are combined into one tree (and far ones forgotten) every this many periods."""
+
+
 class PlannerMap:
     """Persistent local map: obstacle points kept while they matter, and views of free space.
 
     Args:
         voxel_m: one kept point per cube of this side, m (assumed 0.05: below the
             camera's pixel spacing beyond 3 m).
-        chunk_period_s: points new for this long become a chunk, s (assumed 1: the
-            chunks' tree is rebuilt then, a few ms for the 10-20 thousand points kept in a
-            forest; meanwhile the fresh points have a tree of their own).
+        chunk_period_s: points new for this long become a chunk, s (assumed 0.25: the
+            fresh points' tree, rebuilt every frame, stays small; the chunks' combined
+            tree, a few ms for the 10-20 thousand points kept in a forest, is rebuilt
+            every fourth period).
         keep_radius_m: chunks and views farther than this from the camera (horizontally)
             are forgotten, m (assumed 12: twice the sensor range).
         max_views: depth images kept (assumed 64).
@@ -207,7 +212,7 @@ class PlannerMap:
         self,
         *,
         voxel_m: float = 0.05,
-        chunk_period_s: float = 1.0,
+        chunk_period_s: float = 0.25,
         keep_radius_m: float = 12.0,
         max_views: int = 64,
         view_min_motion_m: float = 0.25,
@@ -228,6 +233,8 @@ class PlannerMap:
         self._fresh_cloud: StoredCloud | None = None
         self._keys = typed.Dict.empty(types.int64, types.boolean)
         self._combined: StoredCloud | None = None  # one tree over the combined chunks
+        self._pending: list[StoredCloud] = []  # trees of the chunks sealed since
+        self._seals = 0  # chunk periods since the last combination
         self._origin: np.ndarray | None = None
         self._last_chunk_s = -math.inf
         self._poses: list[tuple[np.ndarray, float]] = []  # frustum fallback: cloud poses
@@ -280,23 +287,29 @@ class PlannerMap:
         return (cell[:, 0] << 42) | (cell[:, 1] << 21) | cell[:, 2]
 
     def _seal_chunk(self, stamp_s: float) -> None:
-        """The points new for a chunk period become a chunk; far chunks are forgotten.
+        """The points new for a chunk period become a chunk, with a tree of its own.
 
-        Chunks are kept as arrays and queried through one tree over all of them (rebuilt
-        here), so a query visits three trees: the chunks', the fresh points', the newest.
+        Every ``_COMBINE_EVERY`` periods the chunks are combined into one tree (and those
+        now far away forgotten), so a query visits the combined tree, the few chunks
+        sealed since, the fresh points' tree and the newest cloud's.
         """
         self._last_chunk_s = float(stamp_s)
-        changed = bool(self._fresh)
+        self._seals += 1
         if self._fresh:
             pts = np.concatenate(self._fresh)
             keys = np.concatenate(self._fresh_keys)
             self._chunks.append((pts, keys))
+            self._pending.append(build_cloud(stamp_s, pts))
             self._fresh, self._fresh_keys, self._fresh_cloud = [], [], None
-        if self._origin is not None:
-            changed |= self._forget_far(self._origin)
-        if changed:
-            parts = [pts for pts, _ in self._chunks]
-            self._combined = build_cloud(stamp_s, np.concatenate(parts)) if parts else None
+        if self._seals >= _COMBINE_EVERY:
+            self._seals = 0
+            changed = bool(self._pending)
+            if self._origin is not None:
+                changed |= self._forget_far(self._origin)
+            self._pending = []
+            if changed:
+                parts = [pts for pts, _ in self._chunks]
+                self._combined = build_cloud(stamp_s, np.concatenate(parts)) if parts else None
 
     def _add_view(self, view: DepthView, yaw_rad: float | None) -> None:
         origin = np.asarray(view.origin_m, dtype=float)
@@ -342,7 +355,7 @@ class PlannerMap:
     # ------------------------------------------------------------------ queries
     def clouds(self) -> list[StoredCloud]:
         """Every tree of the map: the chunks' (combined), the fresh points', the newest."""
-        out = [] if self._combined is None else [self._combined]
+        out = ([] if self._combined is None else [self._combined]) + self._pending
         if self._fresh:
             if self._fresh_cloud is None:
                 self._fresh_cloud = build_cloud(self._last_chunk_s, np.concatenate(self._fresh))
