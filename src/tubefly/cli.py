@@ -10,6 +10,7 @@ import click
 from rich.console import Console
 from rich.table import Table
 
+from tubefly.config import check_out_dir
 from tubefly.errors import refuse_bad_input
 
 _err = Console(stderr=True)
@@ -35,19 +36,26 @@ def print_summary(summary: dict[str, Any], title: str) -> None:
 @click.option("--wind", help="disturbance profile: none, constant, sine, steps, gusts")
 @click.option("--seed", type=int, help="random seed of sensors and wind")
 @click.option(
+    "--mismatch",
+    help="nominal-vs-true model preset: paper (default), harsh, exact",
+)
+@click.option(
     "--out",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     help="write log.parquet and summary.json here",
 )
 @click.option("--json", "as_json", is_flag=True, help="print only the summary JSON on stdout")
+@click.option("--no-recording", is_flag=True, help="with --out: do not write flight.rrd")
 @refuse_bad_input
 def fly(
     scenario: str,
     controller: str | None,
     wind: str | None,
     seed: int | None,
+    mismatch: str | None,
     out: Path | None,
     as_json: bool,
+    no_recording: bool,
 ) -> None:
     """Fly SCENARIO (a shipped name such as ``hover``, or a TOML path)."""
     from tubefly.sim.loop import fly as fly_scenario
@@ -60,8 +68,14 @@ def fly(
         overrides["disturbance"] = {"kind": wind}
     if seed is not None:
         overrides["seed"] = seed
+    if mismatch:
+        overrides["mismatch"] = mismatch
     sc = load_scenario(scenario, **overrides)
-    result = fly_scenario(sc)
+    if out is not None:
+        check_out_dir(out)  # before the flight, not after it
+    record = out is not None and not no_recording and _have("rerun")
+    result = fly_scenario(sc, record_every=RECORD_EVERY if record else 0)
+    wrote = "log.parquet, summary.json and figures"
     if out is not None:
         from tubefly.viz.figures import flight_figures
 
@@ -69,12 +83,50 @@ def fly(
         result.log.save(out / "log.parquet")
         (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
         flight_figures(result.log, out, float(sc.truth_vehicle().drag[0]))
+        if record:
+            from tubefly.viz.recording import record_flight
+
+            record_flight(result.log, sc, out, events=result.events)
+            wrote = "log.parquet, summary.json, flight.rrd and figures"
+        elif not no_recording:
+            _err.print("flight.rrd not written: pip install 'tubefly[viz]'")
     if as_json:
         click.echo(json.dumps(result.summary))
     else:
         print_summary(result.summary, f"tubefly fly {scenario}")
     if out is not None and not as_json:
-        click.echo(f"wrote log.parquet, summary.json and figures to {out}")
+        click.echo(f"wrote {wrote} to {out}")
+
+
+RECORD_EVERY = 4
+"""Recordings keep every 4th depth frame's cloud and planning cycle (about 15 Hz)."""
+
+
+def _have(module: str) -> bool:
+    """Whether an optional dependency is installed."""
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+@main.command()
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--web", is_flag=True, help="serve rerun's web viewer (on localhost) instead")
+@click.option(
+    "--port",
+    "web_port",
+    type=click.IntRange(1, 65535),
+    default=9090,
+    show_default=True,
+    help="HTTP port of the web viewer (with --web)",
+)
+def replay(directory: Path, web: bool, web_port: int) -> None:
+    """Open DIRECTORY/flight.rrd (written by ``fly --out``) in rerun's viewer."""
+    import sys
+
+    from tubefly.viz.replay import replay as run_replay
+
+    sys.exit(run_replay(directory, web, web_port=web_port, echo=lambda m: click.echo(m, err=True)))
 
 
 @main.command()
@@ -99,7 +151,7 @@ def bench(as_json: bool, repeats: int) -> None:
 @main.command()
 @click.option(
     "--out",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=Path("out/reproduce"),
     show_default=True,
 )
@@ -114,17 +166,32 @@ def bench(as_json: bool, repeats: int) -> None:
 @click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True)
 @refuse_bad_input
 def reproduce(out: Path, quick: bool, seed: int, workers: int) -> None:
-    """Re-run the paper's experiments (Section VIII-A): figures and tables."""
-    from tubefly.experiments.reproduce import markdown_table
+    """Re-run the paper's experiments (Section VIII-A): figures, tables, report.html."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from tubefly.experiments.reproduce import markdown_table, paper_runs
     from tubefly.experiments.reproduce import reproduce as run_reproduction
 
-    def progress(name: str, summary: dict[str, Any]) -> None:
-        _err.print(f"  {name}: {summary['status']} ({summary['wall_time_s']:.1f} s)")
-
+    check_out_dir(out)
     _err.print(f"tubefly reproduce: seed {seed}{', quick' if quick else ''} -> {out}")
-    rows = run_reproduction(out, quick=quick, seed=seed, workers=workers, progress=progress)
+    total = len(paper_runs(seed, quick))
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=_err,
+        transient=False,
+    ) as bar:
+        task = bar.add_task("flights", total=total)
+
+        def progress(name: str, summary: dict[str, Any]) -> None:
+            bar.console.print(f"  {name}: {summary['status']} ({summary['wall_time_s']:.1f} s)")
+            bar.advance(task)
+
+        rows = run_reproduction(out, quick=quick, seed=seed, workers=workers, progress=progress)
     click.echo(markdown_table(rows))
-    click.echo(f"wrote results.json, results.md and figures to {out}")
+    click.echo(f"wrote results.json, results.md, figures and report.html to {out}")
 
 
 def _register_subcommands() -> None:

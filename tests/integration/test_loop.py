@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from tubefly.errors import ConfigError
 from tubefly.sim.loop import ExitStatus, Flight, fly
-from tubefly.sim.scenario import load_scenario
+from tubefly.sim.scenario import Bounds, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +71,11 @@ def test_nan_ends_the_flight_with_numerical_failure_and_keeps_the_log() -> None:
 
 
 def test_leaving_the_world_box_ends_the_flight() -> None:
-    sc = load_scenario("hover", bounds={"z_max_m": 1.0})
+    # a reference outside the bounds is refused at load time (issue 14) ...
+    with pytest.raises(ConfigError, match=r"scenario\.bounds: the hover reference"):
+        load_scenario("hover", bounds={"z_max_m": 1.0})
+    # ... but a scenario built in code still ends OUT_OF_BOUNDS in the loop
+    sc = load_scenario("hover").model_copy(update={"bounds": Bounds(z_max_m=1.0)})
     r = fly(sc)
     assert r.status is ExitStatus.OUT_OF_BOUNDS
     assert r.log["truth_position"][:, 2].max() <= 1.05

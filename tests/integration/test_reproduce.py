@@ -37,14 +37,18 @@ def test_reproduce_quick_writes_figures_and_tables(tmp_path) -> None:
     assert names == [
         "world1-pid-sine",
         "world1-casc-sine",
+        "world1-pid-matched-sine",
         "world1-pid-steps",
         "world1-casc-steps",
+        "world1-pid-matched-steps",
         "world2-casc-count",
         "world2-casc-fixed-tight",
     ]
     for row in results["rows"]:
         assert row["status"] in ("GOAL_REACHED", "COLLISION", "TIMEOUT", "OUT_OF_BOUNDS")
         assert row["paper"]
+        if row["run"].startswith("world1-casc"):  # both baselines, side by side
+            assert row["ratio_to_pid"] is not None and row["ratio_to_matched_pid"] is not None
     table = (tmp_path / "results.md").read_text()
     assert all(name in table for name in names)
     assert "| run |" in res.stdout  # the table is printed

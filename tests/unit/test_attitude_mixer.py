@@ -79,3 +79,42 @@ def test_attitude_moment_restores_a_small_tilt() -> None:
     )
     assert m[0] < 0.0 and abs(m[1]) < 1e-12 and abs(m[2]) < 1e-12
     assert s[0] == pytest.approx(2 * 15.0 * np.sin(0.05))
+
+
+def test_attitude_sliding_variable_obeys_its_law_exactly_with_the_true_inertia() -> None:
+    """s_a_dot = -K_a sat(s_a / Phi_a) (finite difference of the rigid body, J known).
+
+    Needs the transport term omega_e x R_e^T omega_d of d/dt (R_e^T omega_d).
+    """
+    from tubefly.rotation import quat_multiply
+
+    rng = np.random.default_rng(5)
+    J = np.diag([0.0049, 0.0049, 0.0088])
+    lam, gain, phi = np.array([15.0, 15.0, 4.0]), np.array([150.0, 150.0, 16.0]), np.full(3, 5.0)
+
+    def advance(q: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
+        ang = np.linalg.norm(w) * h
+        axis = w / np.linalg.norm(w)
+        dq = np.concatenate(([np.cos(ang / 2)], np.sin(ang / 2) * axis))
+        return quat_multiply(q, dq)
+
+    for _ in range(50):
+        q = quat_from_axis_angle(rng.normal(size=3) / 1.0, rng.uniform(0, 0.6))
+        q_d = quat_from_axis_angle(rng.normal(size=3), rng.uniform(0, 0.6))
+        w, w_d, a_d = rng.normal(0, 2, 3), rng.normal(0, 2, 3), rng.normal(0, 5, 3)
+        M, s = attitude_sliding_control(q, w, q_d, w_d, a_d, J, lam, gain, phi)
+        w_dot = np.linalg.solve(J, M - np.cross(w, J @ w))
+        h = 1e-6
+        _, s_next = attitude_sliding_control(
+            advance(q, w, h),
+            w + h * w_dot,
+            advance(q_d, w_d, h),
+            w_d + h * a_d,
+            a_d,
+            J,
+            lam,
+            gain,
+            phi,
+        )
+        s_dot = (s_next - s) / h
+        np.testing.assert_allclose(s_dot, -gain * np.clip(s / phi, -1, 1), atol=2e-3)

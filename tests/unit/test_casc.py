@@ -1,10 +1,14 @@
-"""CASC position loop: the tube interface with a moving boundary layer."""
+"""CASC position loop: the tube interface with a moving boundary layer.
+
+The moving-layer tests run without the bandwidth limit (``bandwidth_max_radps = 0``), so
+Phi follows ``set_phi`` alone; the limit's own floor K / omega_max is tested last.
+"""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tubefly.control.casc import CascPositionLoop
+from tubefly.control.casc import CascGains, CascPositionLoop
 from tubefly.params import Mismatch, NominalVehicle, VehicleParams
 from tubefly.types import Reference, State
 
@@ -13,7 +17,8 @@ DT = 0.002
 
 @pytest.fixture
 def loop(vehicle: VehicleParams) -> CascPositionLoop:
-    p = CascPositionLoop(NominalVehicle.from_truth(vehicle, Mismatch()))
+    nominal = NominalVehicle.from_truth(vehicle, Mismatch())
+    p = CascPositionLoop(nominal, CascGains(bandwidth_max_radps=np.zeros(3)))
     p.step(0.0, HOVER, REF, 0.0)
     return p
 
@@ -75,11 +80,29 @@ def test_bound_is_the_solution_of_z_dot_equals_minus_lambda_z_plus_phi(loop) -> 
 
 
 def test_shrinking_phi_raises_the_robustness_gain(loop: CascPositionLoop) -> None:
-    from tubefly.control.sliding import gain_for_moving_layer
-
+    """K_eff = K_budget + max(0, -Phi_dot) / beta_min, beta_min = b_lo b_inv_hat (0.5 here)."""
     loop.set_phi(2.0)
     run(loop, 4.0)
     loop.set_phi(0.5)
     run(loop, 0.1)
-    K_eff = gain_for_moving_layer(loop.gains.K, loop.phi_dot, loop.gains.beta_min)
-    np.testing.assert_allclose(K_eff, loop.gains.K + loop.gains.phi_rate_max / 0.5)
+    assert loop.b_inv_hat == pytest.approx(loop.b_inv_nominal)  # at rest: nothing learnt
+    beta_min = 1.0 / loop.gains.b_inv_bounds_ratio[1]
+    K_eff = loop.diagnostics()["casc_K_mps2"]
+    expected = loop.gains.hover_gain() + loop.gains.phi_rate_max / beta_min
+    np.testing.assert_allclose(K_eff, expected, rtol=1e-9)
+
+
+def test_phi_is_never_thinner_than_k_over_the_bandwidth_limit(vehicle: VehicleParams) -> None:
+    """Shipped gains: Phi >= K / omega_max at once, and the tube follows continuously."""
+    loop = CascPositionLoop(NominalVehicle.from_truth(vehicle, Mismatch()))
+    loop.step(0.0, HOVER, REF, 0.0)
+    g = loop.gains
+    K = loop.diagnostics()["casc_K_mps2"]  # at rest: the budget's K at hover
+    np.testing.assert_allclose(K, g.hover_gain())
+    floor = g.hover_gain() / g.bandwidth_max_radps
+    assert (floor > g.phi).all()  # the declared uncertainty needs more than Phi = 0.5
+    np.testing.assert_allclose(loop.phi, floor)
+    np.testing.assert_allclose(loop.bound_m(), floor / g.lam)
+    loop.set_phi(2.0)  # a thicker target is taken, rate-limited
+    run(loop, 1.0)
+    np.testing.assert_allclose(loop.phi, np.minimum(2.0, floor + g.phi_rate_max * 1.0))

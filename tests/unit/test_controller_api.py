@@ -268,7 +268,11 @@ def test_pid_and_se3_gains_are_settable(nominal) -> None:
     pid = build("pid", nominal, gains={"kp": [1, 2, 3], "ki": 0})
     np.testing.assert_array_equal(pid.position_loop.gains.kp, [1.0, 2.0, 3.0])
     matched = build("pid-matched", nominal, gains={"ki": 0.1})
-    np.testing.assert_allclose(matched.position_loop.gains.kp, 19.2)  # CASC's bandwidth kept
+    from tubefly.control.casc import CascGains
+
+    casc = CascGains()  # CASC's bandwidth kept: poles at lambda and K/Phi (at hover)
+    np.testing.assert_allclose(matched.position_loop.gains.kp, casc.lam * casc.layer_pole_radps())
+    np.testing.assert_allclose(matched.position_loop.gains.kd, casc.lam + casc.layer_pole_radps())
     se3 = build("se3", nominal, gains={"k_R_per_J": 300.0})
     np.testing.assert_allclose(se3.position_loop.k_R, 300.0 * np.diag(nominal.inertia))
 
@@ -294,7 +298,8 @@ def test_typed_gains_are_accepted(nominal) -> None:
         ("casc", {"phi": [0.5, 0.5]}, r"^gains.phi: must be one number or 3 numbers"),
         ("casc", {"K": "big"}, r"^gains.K: must be numbers"),
         ("casc", {"b_inv_bounds_ratio": (1.2, 2.0)}, r"^gains.b_inv_bounds_ratio"),
-        ("casc", {"beta_min": 1.5}, r"^gains.beta_min"),
+        ("casc", {"budget_gain": 0.5}, r"^gains.budget_gain: 0 \(constant K\) or >= 1"),
+        ("casc", {"D_mps2": -1.0}, r"^gains.D_mps2: must be >= 0"),
         ("casc", {"attitude": {"gain": -1}}, r"^gains.attitude.gain: must be > 0"),
         ("casc", {"attitude": {"foo": 1}}, r"^gains.attitude.foo: unknown key"),
         ("casc", {"acceleration_filter_s": -1}, r"^gains.acceleration_filter_s"),

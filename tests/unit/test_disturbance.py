@@ -360,4 +360,4 @@ def test_bad_tables_are_refused_in_one_line_naming_the_field(table: dict, field:
     message = str(err.value)
     assert "\n" not in message
     assert message.startswith(field)
-    assert message[len(field)] in ":."
+    assert message[len(field)] in ":.["

@@ -572,6 +572,36 @@ def test_latency_compensation_lowers_the_error(
     assert none > 3.0 * comp
 
 
+def test_understated_sensor_noise_is_found_out_by_the_noise_scale(
+    truth: Truth, paper_vehicle: VehicleParams, nominal_run: Run
+) -> None:
+    """Sensors twice as noisy as their datasheet (the harsh mismatch): the scale finds it."""
+    noisy = paper_vehicle.model_copy(
+        update={
+            "imu": paper_vehicle.imu.model_copy(
+                update={k: 2.0 * v for k, v in paper_vehicle.imu.model_dump().items()}
+            ),
+            "pose_sensor": paper_vehicle.pose_sensor.model_copy(
+                update={"position_noise_std_m": 0.02, "attitude_noise_std_deg": 0.6}
+            ),
+        }
+    )
+    data2 = measure(truth, noisy, seed=7)
+    adaptive = fly(make_observer(paper_vehicle), truth, data2)  # believes the datasheet
+    fixed = fly(make_observer(paper_vehicle, adapt_pose_noise=False), truth, data2)
+    a, f = adaptive.observer.status, fixed.observer.status
+    print(
+        f"\nnoise x2: scale {adaptive.observer.noise_scale:.2f}, rejected {a.poses_rejected} "
+        f"(fixed R: {f.poses_rejected}, resets {f.resets}); consistent sensors: scale "
+        f"{nominal_run.observer.noise_scale:.2f}"
+    )
+    assert nominal_run.observer.noise_scale < 1.5  # consistent sensors: the datasheet's R
+    assert 2.5 < adaptive.observer.noise_scale < 8.0  # about 4 = 2^2
+    assert a.poses_rejected < 0.2 * f.poses_rejected and a.resets == 0
+    after = truth.t >= adaptive.t_init
+    assert rms(adaptive.pos_err[after]) < 0.03
+
+
 def test_step_is_fast() -> None:
     res = bench_observer(repeats=50)
     print(f"\n{res}")

@@ -122,7 +122,15 @@ def test_relative_base_path_is_resolved_against_the_spec(tmp_path: Path) -> None
 def test_shipped_specs_are_valid(path: Path) -> None:
     s = sw.load_spec(path)
     tasks = sw.build_tasks(s)
-    expected = {"paper_conditions": 200, "stress": 216, "smoke": 4, "world1_seeds20": 80}[s.name]
+    expected = {
+        "paper_conditions": 200,
+        "stress": 216,
+        "smoke": 4,
+        "world1_seeds20": 80,
+        "faults": 42,
+        "safety": 1300,
+    }
+    expected = expected[s.name]
     assert len(tasks) == s.n_flights == expected
 
 
@@ -340,3 +348,27 @@ def test_report_from_a_dataset(tmp_path: Path) -> None:
     assert "| casc | 3 | 10 | 0 | 9/10 = 90.0 % [" in report.markdown
     assert [p.name for p in report.plots] == ["success_vs_wind_amplitude_mps2.png"]
     assert report.plots[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_sweep_of_parts_is_the_union_of_its_parts() -> None:
+    spec = sw.parse_spec(
+        {
+            "name": "u",
+            "parts": [
+                {"base": "world1", "axes": {"controller": ["casc", "pid"], "seeds": [0, 1]}},
+                {"base": "world2", "axes": {"phi_law": ["count", "clear_path"], "seeds": [5]}},
+            ],
+        }
+    )
+    assert spec.n_flights == 2 * 2 + 2 * 1
+    assert spec.axes["base"] == ("world1", "world2")
+    assert set(spec.axes) == {"base", "controller", "seeds", "phi_law"}
+    tasks = sw.build_tasks(spec)
+    assert len(tasks) == 6 and len({t.key for t in tasks}) == 6
+    assert [t.labels["base"] for t in tasks].count("world2") == 2
+    with pytest.raises(ConfigError, match=r"sweep\.parts\[1\]\.axes\.wnd"):
+        sw.parse_spec(
+            {"parts": [{"base": "world1"}, {"base": "world1", "axes": {"wnd": ["sine"]}}]}
+        )
+    with pytest.raises(ConfigError, match=r"sweep\.axes: goes inside each"):
+        sw.parse_spec({"axes": {}, "parts": [{"base": "world1"}]})

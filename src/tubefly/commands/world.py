@@ -18,6 +18,7 @@ from pathlib import Path
 import click
 import numpy as np
 
+from tubefly.config import check_out_dir
 from tubefly.errors import ConfigError, refuse_bad_input
 from tubefly.viz.world_figure import plot_world
 from tubefly.world.forest import World, resolve_world, save_world
@@ -70,14 +71,14 @@ def _print_table(world: World) -> None:
 @click.option(
     "--out",
     "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="Directory for a top-down PNG figure of the world.",
 )
 @click.option(
     "--save",
     "save_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="Write the world to this world file (.toml or .json).",
 )
@@ -86,6 +87,12 @@ def world(
     scenario: str, seed: int, as_json: bool, out_dir: Path | None, save_path: Path | None
 ) -> None:
     """Describe SCENARIO (world1, world2 or a world file): poles and bounds per section."""
+    if seed < 0:
+        raise ConfigError(f"--seed: must be >= 0 (got {seed})")
+    if out_dir is not None:
+        check_out_dir(out_dir)
+    if save_path is not None and save_path.is_dir():
+        raise ConfigError(f"--save: {save_path} is a folder, not a file")
     try:
         w = resolve_world(scenario, seed)
         summary = w.summary()

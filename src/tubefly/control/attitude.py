@@ -5,8 +5,12 @@ q_e,w >= 0 so the shorter of the two rotations of the double cover is corrected.
 Sliding variable (not in paper, the attitude analogue of (3)):
     s_a = omega_e + 2 Lambda_a q_e,v,    omega_e = omega - R(q_e)^T omega_d.
 Control (analogue of (5), with the nominal inertia J_bar):
-    M = omega x J_bar omega + J_bar (alpha_d - 2 Lambda_a q_e,v_dot - K_a sat(s_a / Phi_a)),
-    q_e,v_dot = 1/2 (q_e,w I + [q_e,v x]) omega_e.
+    M = omega x J_bar omega + J_bar (R(q_e)^T alpha_d - omega_e x R(q_e)^T omega_d
+        - 2 Lambda_a q_e,v_dot - K_a sat(s_a / Phi_a)),
+    q_e,v_dot = 1/2 (q_e,w I + [q_e,v x]) omega_e,
+where d/dt (R(q_e)^T omega_d) = R(q_e)^T alpha_d - omega_e x R(q_e)^T omega_d (with
+R(q_e) = R_d^T R, d/dt R(q_e)^T = -[omega x] R(q_e)^T + R(q_e)^T [omega_d x]), so that
+with the true inertia s_a_dot = -K_a sat(s_a / Phi_a) exactly.
 Inside the boundary layer s_a_dot = -(K_a/Phi_a) s_a, so for small errors each axis obeys
 theta'' + (Lambda + K/Phi) theta' + Lambda K/Phi theta = 0: poles at -Lambda and -K/Phi.
 """
@@ -62,7 +66,15 @@ def attitude_sliding_control(
         )
     )
     sat = np.minimum(np.maximum(s / phi, -1.0), 1.0)
-    ang_acc = Re_T @ alpha_d - 2.0 * lam * qv_dot - gain * sat
+    # d/dt (R_e^T omega_d) = R_e^T alpha_d - omega_e x (R_e^T omega_d)
+    transport = np.array(
+        [
+            w_e[1] * w_d[2] - w_e[2] * w_d[1],
+            w_e[2] * w_d[0] - w_e[0] * w_d[2],
+            w_e[0] * w_d[1] - w_e[1] * w_d[0],
+        ]
+    )
+    ang_acc = Re_T @ alpha_d - transport - 2.0 * lam * qv_dot - gain * sat
     Jw = inertia @ omega
     gyro = np.array(
         [

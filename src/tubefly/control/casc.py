@@ -20,9 +20,24 @@ first-order low-pass (``prediction_filter_s``); filtering both sides of the line
 u = b^-1 (r_ddot - f_bar) - l . Y by the same filter keeps it exact for constant
 parameters, and removes most of the acceleration noise.
 
+Gain K from an uncertainty budget the code computes at every step (not in paper, Slotine
+& Li sec. 7.1.3): the designer declares bounds of the truth, which are also the
+projection bounds of the estimates (thrust gain b from ``b_inv_bounds_ratio``, unknown
+drag from ``drag_bounds_per_m``), a disturbance bound ``D_mps2`` and a reaching margin
+``eta_mps2``; ``uncertainty_budget`` bounds the model error F at the current state and
+estimates, and K = (F + D + eta) / beta_min with beta_min = b_lo b_inv_hat
+(``robust_gain``). Then, for every plant inside the declared bounds, s reaches the layer
+|s| <= Phi within (|s(0)| - Phi) / eta and never leaves it (docs/adaptation_laws.md,
+sec. 8), whatever the adaptation does.
+
 Tube: while |s_i| <= Phi_i, |r~_i| <= Phi_i / lambda (``bound_m``). Phi may be changed at
 run time (``set_phi``); it then moves toward the new value at most ``phi_rate_max`` per
 second, and K is raised by the shrink rate (``gain_for_moving_layer``).
+
+What the budget does not cover (stated, not hidden): the model (17) per axis assumes
+the attitude loop and the ESC deliver the commanded thrust vector (their lag is left to
+eta and D), and s is the flight software's, computed on the state estimate: the truth's
+error is the estimate's plus the estimation error.
 """
 
 from __future__ import annotations
@@ -43,12 +58,17 @@ from tubefly.control.sliding import (
     l_rate_composite,
     prediction_error,
     rate_limit_phi,
+    robust_gain,
     sliding_variable,
     tracking_error,
+    uncertainty_budget,
 )
 from tubefly.errors import ConfigError
 from tubefly.params import NominalVehicle
 from tubefly.types import GRAVITY_MPS2, Reference, State
+
+DEFAULT_ESC_TIME_CONSTANT_S = 0.025
+"""The ESC lag CASC assumes when neither its gains nor the nominal vehicle give one, s."""
 
 GT0 = {"gt": 0.0}  # field metadata read by the factory's validation: value > 0
 GE0 = {"ge": 0.0}  # value >= 0
@@ -61,37 +81,73 @@ class CascGains:
     Build validated ones through ``tubefly.control.factory.make_flight_controller``
     (lists and scalars are coerced there; per-axis fields accept one number for all).
 
-    lam: lambda (3), 1/s: 3, the authors' value (RTIP.md).  K: robustness gain (5), m/s^2,
-    per axis: the uncertainty budget D + F + eta = 2.5 (the paper's crosswind bound) +
-    0.5 (residual model error once adapted) + 0.2 = 3.2.  phi: boundary-layer thickness
+    lam: lambda (3), 1/s: 3, the authors' value (RTIP.md).  phi: boundary-layer thickness
     Phi (5), m/s: 0.5, the authors' Phi_min.  phi_rate_max: |dPhi/dt| limit, m/s^2 (not in
-    paper).  gamma_b, gamma_pb: adaptation rates of b^-1 (12)/(16); gamma_c, gamma_pc: of
-    l = c/b (10)/(14).  b_inv_bounds_ratio: projection bounds of b_inv_hat relative to the
-    nominal b^-1 (not in paper).  Rates chosen from time constants: the prediction law
-    moves b^-1 as d(b~)/dt = -gamma_pb |r_ddot - f_bar|^2 b~, about 1/(0.03 * 96) = 0.35 s
-    at hover; drag l as 1/(gamma_pc |v|^4), about 0.8 s at 5 m/s; the tracking rates
-    move b^-1 by ~10 %/s and l fully in ~1 s for |s_Delta| = 0.1 m/s.
-    drag_bounds_per_m: projection bounds of the drag estimate.
-    beta_min: lower bound of b * b_inv_hat used by the moving-layer gain (not in paper).
+    paper).
+
+    Robustness gain K (5)/(13), m/s^2, per axis: with ``budget_gain`` = 1 (default) the
+    budget's K = (F + D + eta) / beta_min, state-dependent, recomputed every step
+    (module docstring; ``sliding.uncertainty_budget``), never below ``K``; with
+    ``budget_gain`` = 0 the constant ``K`` (no guarantee unless K dominates the budget);
+    a value > 1 multiplies the budget's K (margin). ``K``: 3.2, 3.2, 1.2 = D + eta, what
+    the paper's K >= D asks of an exact model.  D_mps2: declared bound of the disturbance
+    per world axis, m/s^2 (not in paper): 3.0 horizontally (the paper's 2.5 m/s^2
+    crosswind with 20 % margin), 1.0 vertically (assumed).  eta_mps2: reaching margin
+    eta, m/s^2 (not in paper): 0.2, so the layer is reached within (|s(0)| - Phi) / 0.2 s.
+
+    Declared bounds of the truth, which are the projection bounds of the estimates too
+    (not in paper): b_inv_bounds_ratio: b_inv_hat in (lo, hi) = (0.8, 2) times the nominal
+    b^-1, i.e. the true thrust gain b in [1/hi, 1/lo] = [0.5, 1.25] times the nominal one
+    (the true throttle map is convex, so its secant b grows with the throttle; measured
+    over world-1 flights, 1st-99th percentile of the collective: 0.69-0.91 of nominal for
+    the paper mismatch, 0.53-0.70 for ``harsh``; the paper mismatch would pass 1.25 only
+    near full throttle).  drag_bounds_per_m: the unknown drag c - c_nominal in
+    [0, 0.12] 1/m per axis (the truth: 0.05, 0.05, 0.10).
+    bandwidth_max_radps: the boundary layer's bandwidth limit per axis, rad/s (not in
+    paper; Slotine & Li sec. 7.2: below the unmodelled dynamics): Phi is kept at least
+    K / bandwidth_max, so the loop inside the layer (pole K/Phi) stays below the attitude
+    loop's 15 rad/s: 10, 10, 8 (measured on world 1: with K/Phi at 24 rad/s the vehicle
+    lost attitude control; at 14 rad/s it did in aggressive stops with low collective
+    thrust, where the mixer saturates; 10 horizontally and 8 vertically held the layer in
+    16 of 16 flights, paper and ``harsh`` mismatch). Phi grows at once when K asks (safe:
+    |s| <= Phi stays true) and shrinks back at ``phi_rate_max``; the tube (``bound_m``)
+    follows, so the planner's buffer does. The budget's K is held at its recent peak and
+    falls at most bandwidth_max * phi_rate_max, so that K/Phi stays at the limit instead
+    of following the noise of the velocity error. 0: no limit. The price is stated: at
+    hover with the nominal estimates the budget's K (6.4 m/s^2 horizontally) already
+    needs Phi = 0.64 m/s, so the authors' Phi = 0.5 m/s is not reached.
+
+    Adaptation rates: gamma_b, gamma_pb of b^-1 (12)/(16); gamma_c, gamma_pc of l = c/b
+    (10)/(14). The composite proof (docs/adaptation_laws.md, sec. 4) needs one ratio
+    rho = gamma_pb / gamma_b = gamma_pc / gamma_c (here 6). Rates chosen from time
+    constants: the prediction law moves b^-1 as d(b~)/dt = -gamma_pb |r_ddot - f_bar|^2 b~,
+    about 1/(0.03 * 96) = 0.35 s at hover; drag l as 1/(gamma_pc |v|^4), about 0.8 s at
+    5 m/s; the tracking rates (gamma_pb / 6, gamma_pc / 6) act only outside the layer.
     prediction_filter_s: time constant of the prediction-error filter (not in paper).
     esc_time_constant_s: the actuator lag CASC assumes, s (not in paper): the thrust
     follows the command through a first-order lag of this time constant (the ESC and
-    rotor for throttles; whatever lies behind a wrench command otherwise; 0: none).
+    rotor for throttles; whatever lies behind a wrench command otherwise; 0: none); None:
+    the nominal vehicle's ``esc_time_constant_s`` (0.025 s if it has none).
     """
 
     lam: np.ndarray = field(default_factory=lambda: np.full(3, 3.0), metadata=GT0)
-    K: np.ndarray = field(default_factory=lambda: np.full(3, 3.2), metadata=GT0)
+    K: np.ndarray = field(default_factory=lambda: np.array([3.2, 3.2, 1.2]), metadata=GT0)
     phi: np.ndarray = field(default_factory=lambda: np.full(3, 0.5), metadata=GT0)
     phi_rate_max: float = field(default=0.6, metadata=GT0)
+    D_mps2: np.ndarray = field(default_factory=lambda: np.array([3.0, 3.0, 1.0]), metadata=GE0)
+    eta_mps2: float = field(default=0.2, metadata=GT0)
+    budget_gain: float = field(default=1.0, metadata=GE0)
+    bandwidth_max_radps: np.ndarray = field(
+        default_factory=lambda: np.array([10.0, 10.0, 8.0]), metadata=GE0
+    )
     gamma_b: float = field(default=5e-3, metadata=GE0)
     gamma_pb: float = field(default=0.03, metadata=GE0)
-    gamma_c: float = field(default=1e-3, metadata=GE0)
+    gamma_c: float = field(default=2e-3 / 6.0, metadata=GE0)
     gamma_pc: float = field(default=2e-3, metadata=GE0)
-    b_inv_bounds_ratio: tuple[float, float] = field(default=(0.5, 2.5), metadata=GT0)
-    drag_bounds_per_m: tuple[float, float] = field(default=(0.0, 0.5), metadata=GE0)
-    beta_min: float = field(default=0.5, metadata=GT0)
+    b_inv_bounds_ratio: tuple[float, float] = field(default=(0.8, 2.0), metadata=GT0)
+    drag_bounds_per_m: tuple[float, float] = field(default=(0.0, 0.12), metadata=GE0)
     prediction_filter_s: float = field(default=0.05, metadata=GE0)
-    esc_time_constant_s: float = field(default=0.025, metadata=GE0)
+    esc_time_constant_s: float | None = field(default=None, metadata=GE0)
 
     def check(self, prefix: str = "gains") -> None:
         """Refuse inconsistent combinations with a one-line :class:`ConfigError`."""
@@ -106,15 +162,54 @@ class CascGains:
             raise ConfigError(
                 f"{prefix}.drag_bounds_per_m: lo must be <= hi (got ({lo:g}, {hi:g}))"
             )
-        if self.beta_min > 1.0:
+        if 0.0 < self.budget_gain < 1.0:
             raise ConfigError(
-                f"{prefix}.beta_min: a lower bound of b * b_inv_hat, must be in (0, 1] "
-                f"(got {self.beta_min:g})"
+                f"{prefix}.budget_gain: 0 (constant K) or >= 1 (the budget's K, times this "
+                f"margin); below 1 the layer is not invariant (got {self.budget_gain:g})"
             )
+
+    def composite_ratio(self) -> float | None:
+        """The composite ratio rho = gamma_pb / gamma_b = gamma_pc / gamma_c, or None if unequal.
+
+        The composite Lyapunov argument (docs/adaptation_laws.md, sec. 4) holds for one
+        ratio; the invariance of the layer (the budget's K) holds for any rates.
+        """
+        if self.gamma_b <= 0.0 or self.gamma_c <= 0.0:
+            return None
+        rho_b, rho_c = self.gamma_pb / self.gamma_b, self.gamma_pc / self.gamma_c
+        return rho_b if math.isclose(rho_b, rho_c, rel_tol=1e-9) else None
+
+    def hover_gain(self) -> np.ndarray:
+        """The budget's K (m/s^2, per axis) at hover with the nominal estimates.
+
+        The horizontal axes see only D + eta there, the vertical one the thrust-gain
+        uncertainty on gravity too: (eps g + D + eta) / beta_min with beta_min = lo_b and
+        eps = max(hi_b - 1, 1 - lo_b), lo_b, hi_b the bounds of b relative to nominal.
+        """
+        lo_b, hi_b = 1.0 / self.b_inv_bounds_ratio[1], 1.0 / self.b_inv_bounds_ratio[0]
+        eps = max(hi_b - 1.0, 1.0 - lo_b)
+        F = np.array([0.0, 0.0, eps * GRAVITY_MPS2])
+        K = (F + np.asarray(self.D_mps2, dtype=float) + self.eta_mps2) / lo_b
+        if self.budget_gain == 0.0:
+            return np.asarray(self.K, dtype=float)
+        return np.maximum(np.asarray(self.K, dtype=float), self.budget_gain * K)
+
+    def layer_pole_radps(self) -> np.ndarray:
+        """The boundary layer's pole K/Phi per axis at hover, rad/s (inside the layer).
+
+        K from :meth:`hover_gain`, capped by ``bandwidth_max_radps`` (which makes Phi
+        grow instead); in flight K grows with speed and acceleration, up to the cap.
+        """
+        pole = self.hover_gain() / np.asarray(self.phi, dtype=float)
+        cap = np.asarray(self.bandwidth_max_radps, dtype=float)
+        return np.where(cap > 0.0, np.minimum(pole, cap), pole)
 
     def fastest_pole_radps(self) -> tuple[str, float]:
         """(name, rad/s) of the fastest closed-loop pole: lambda or K/Phi (boundary layer)."""
-        poles = {"lam": float(np.max(self.lam)), "K/phi": float(np.max(self.K / self.phi))}
+        poles = {
+            "lam": float(np.max(self.lam)),
+            "K/phi": float(np.max(self.layer_pole_radps())),
+        }
         name = max(poles, key=poles.__getitem__)
         return name, poles[name]
 
@@ -135,7 +230,19 @@ U_F = slice(28, 31)  # filtered lagged input
 S = slice(31, 34)  # sliding variable (3)
 U_R = slice(34, 37)  # bracket of (13) of the last command
 E_P = slice(37, 40)  # prediction error
-N_CASC_STATE = 40
+K_USED = slice(40, 43)  # robustness gain applied (the budget's, moving-layer term included)
+COLLECTIVE = 43  # collective command the mixer applied last (NaN: not reported)
+K_HOLD = slice(44, 47)  # the budget's K, held at its recent peak (decaying), m/s^2
+N_CASC_STATE = 47
+
+
+@njit(cache=True)
+def _outside_layer(x: np.ndarray) -> bool:
+    """|s_i| > Phi_i on some axis, read from the CASC state vector ``x``."""
+    for i in range(3):
+        if abs(x[S.start + i]) > x[PHI.start + i]:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -155,21 +262,26 @@ def casc_step(
     rates: np.ndarray,
     limits: np.ndarray,
     filters: np.ndarray,
+    budget: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One CASC step, pure: (state, estimate, reference) -> (specific thrust a, next state).
 
-    rates: (gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max, beta_min); limits:
-    (b_inv_lo, b_inv_hi, l_lo, l_hi); filters: (prediction filter s, ESC lag s).
+    rates: (gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max); limits: (b_inv_lo,
+    b_inv_hi, l_lo, l_hi); filters: (prediction filter s, ESC lag s); budget: (b_lo, b_hi,
+    a_lo, a_hi, eta, budget_gain, D_x, D_y, D_z, omega_x, omega_y, omega_z), the declared
+    bounds of the truth (b in m/s^2 per unit command, a = c - c_nominal in 1/m) and of the
+    disturbance (m/s^2), and the boundary layer's bandwidth limit per axis (rad/s, 0:
+    none).
+    ``K`` is the floor of the gain (the gain itself when budget_gain = 0).
     dt = 0 marks the first call: the filters start where the prediction error is zero.
     """
     x = state.copy()
-    gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max, beta_min = (
+    gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max = (
         rates[0],
         rates[1],
         rates[2],
         rates[3],
         rates[4],
-        rates[5],
     )
     speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
     # regressor of (7): f - f_bar = c . Y, Y_i = -|v| v_i; nominal drag goes in f_bar
@@ -183,7 +295,9 @@ def casc_step(
         z_body = np.array(
             [2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)]
         )
-        u_applied = (x[U] @ z_body) * z_body  # collective throttle along body z
+        # the collective the mixer applied (after its limits), else the commanded one
+        collective = x[COLLECTIVE] if np.isfinite(x[COLLECTIVE]) else x[U] @ z_body
+        u_applied = collective * z_body
         x[U_LAGGED] += (dt / (filters[1] + dt)) * (u_applied - x[U_LAGGED])
         alpha = dt / (filters[0] + dt)
         x[ACCEL_F] += alpha * ((acceleration - f_bar) - x[ACCEL_F])
@@ -200,27 +314,58 @@ def casc_step(
         l_hat = euler_step(l_hat, l_rate, dt, limits[2], limits[3])
         x[L_HAT] = l_hat[:, 0]
         x[E_P] = e_p
-        # rate-limited Phi, and the exact step of the tube z_dot = -lambda z + Phi
-        phi0 = x[PHI].copy()
-        phi, phi_dot = rate_limit_phi(phi0, x[PHI_TARGET], phi_rate_max, dt)
-        z_inf0 = phi0 / lam - phi_dot / lam**2
-        x[BOUND] = z_inf0 + phi_dot * dt / lam + (x[BOUND] - z_inf0) * np.exp(-lam * dt)
-        x[PHI] = phi
-        x[PHI_DOT] = phi_dot
     else:
         x[ACCEL_F] = acceleration - f_bar
         x[Y_F] = Y[:, 0]
         x[U_F] = x[B_INV] * x[ACCEL_F] - x[L_HAT] * Y[:, 0]
         x[U_LAGGED] = x[U_F]
-    # (3), (5)/(13) with the moving-layer gain
+    x[COLLECTIVE] = np.nan
+    # (3); K from the budget (F + D + eta) / beta_min
     x_err, x_err_dot = tracking_error(position, velocity, ref_position, ref_velocity)
     s = sliding_variable(x_err, x_err_dot, lam)
-    K_eff = gain_for_moving_layer(K, x[PHI_DOT], beta_min)
+    u0 = ref_acceleration - lam * x_err_dot - f_bar
+    F_bound, beta_min = uncertainty_budget(
+        Y, u0, l_hat, x[B_INV], budget[2], budget[3], budget[0], budget[1]
+    )
+    K_use = K
+    omega_max = budget[9:12]
+    if budget[5] > 0.0:
+        K_b = budget[5] * robust_gain(F_bound, budget[6:9], budget[4], beta_min)
+        # held at its recent peak, falling at most omega_max * phi_rate_max (more gain is
+        # always admissible): with the Phi floor below, K/Phi stays omega_max instead of
+        # following the noise of u0 (the lambda x~_dot term)
+        for i in range(3):
+            if dt > 0.0 and omega_max[i] > 0.0:
+                K_b[i] = max(K_b[i], x[K_HOLD.start + i] - omega_max[i] * phi_rate_max * dt)
+        x[K_HOLD] = K_b
+        K_use = np.maximum(K, K_b)
+    # Phi: rate-limited toward its target, but never thinner than K / omega_max (the
+    # boundary layer's bandwidth limit); growing is safe at once (|s| <= Phi stays true)
+    phi0 = x[PHI].copy()
+    target = x[PHI_TARGET].copy()
+    for i in range(3):
+        if omega_max[i] > 0.0:
+            floor = K_use[i] / omega_max[i]
+            target[i] = max(target[i], floor)
+            phi0[i] = max(phi0[i], floor)
+    if dt > 0.0:
+        # the exact step of the tube z_dot = -lambda z + Phi, Phi linear over the step
+        phi, phi_dot = rate_limit_phi(phi0, target, phi_rate_max, dt)
+        z_inf0 = phi0 / lam - phi_dot / lam**2
+        x[BOUND] = z_inf0 + phi_dot * dt / lam + (x[BOUND] - z_inf0) * np.exp(-lam * dt)
+        x[PHI] = phi
+        x[PHI_DOT] = phi_dot
+    else:
+        x[BOUND] = np.maximum(x[BOUND], phi0 / lam)
+        x[PHI] = phi0
+    # (5)/(13) with the moving-layer gain
+    K_eff = gain_for_moving_layer(K_use, x[PHI_DOT], beta_min)
     u_r = control_bracket(ref_acceleration, x_err_dot, f_bar, s, x[PHI], K_eff, lam)
     u = control_law(l_hat, Y, x[B_INV], u_r)
     x[S] = s
     x[U_R] = u_r
     x[U] = u
+    x[K_USED] = K_eff
     return u / x[B_INV], x  # desired specific thrust a = b_hat u
 
 
@@ -250,17 +395,33 @@ class CascPositionLoop:
         self.b_inv_nominal = nominal.mass_kg / (4.0 * self.thrust_per_command_N)
         self.drag_nominal = np.asarray(nominal.drag_coefficient_per_m, dtype=float)
         lo, hi = g.b_inv_bounds_ratio
-        b_lo, b_hi = lo * self.b_inv_nominal, hi * self.b_inv_nominal
-        # l = c / b = c * b^-1: bounds from those of c and b^-1
+        bi_lo, bi_hi = lo * self.b_inv_nominal, hi * self.b_inv_nominal
+        a_lo, a_hi = g.drag_bounds_per_m
+        # l = a / b = a * b^-1: bounds from those of a (the unknown drag) and b^-1
         self._limits = np.array(
-            [b_lo, b_hi, g.drag_bounds_per_m[0] * b_hi, g.drag_bounds_per_m[1] * b_hi]
+            [bi_lo, bi_hi, min(a_lo * bi_lo, a_lo * bi_hi), max(a_hi * bi_lo, a_hi * bi_hi)]
         )
-        self._rates = np.array(
-            [g.gamma_b, g.gamma_pb, g.gamma_c, g.gamma_pc, g.phi_rate_max, g.beta_min]
-        )
-        self._filters = np.array([g.prediction_filter_s, g.esc_time_constant_s])
+        self._rates = np.array([g.gamma_b, g.gamma_pb, g.gamma_c, g.gamma_pc, g.phi_rate_max])
+        esc = g.esc_time_constant_s
+        if esc is None:
+            esc = nominal.esc_time_constant_s
+        self.esc_time_constant_s = DEFAULT_ESC_TIME_CONSTANT_S if esc is None else float(esc)
+        self._filters = np.array([g.prediction_filter_s, self.esc_time_constant_s])
         self._lam = np.asarray(g.lam, dtype=float)
         self._K = np.asarray(g.K, dtype=float)
+        # the declared bounds of the truth: b in [1/bi_hi, 1/bi_lo], a in [a_lo, a_hi]
+        self._budget = np.array(
+            [
+                1.0 / bi_hi,
+                1.0 / bi_lo,
+                a_lo,
+                a_hi,
+                g.eta_mps2,
+                g.budget_gain,
+                *g.D_mps2,
+                *g.bandwidth_max_radps,
+            ]
+        )
         self.state = np.zeros(N_CASC_STATE)
         self.reset()
 
@@ -276,8 +437,60 @@ class CascPositionLoop:
         self.state[PHI] = g.phi
         self.state[PHI_TARGET] = g.phi
         self.state[BOUND] = g.phi / g.lam
+        self.state[COLLECTIVE] = np.nan
+
+    def note_applied(self, collective: float) -> None:
+        """The collective command (per rotor, mean of the four) the mixer applied.
+
+        After the mixer's limits (throttle in [0, 1], the priority of the moments), it
+        may differ from the one CASC asked for; the prediction error (14)-(16) is then
+        computed with what was applied. Not calling it: the commanded one is used.
+        """
+        self.state[COLLECTIVE] = collective
+
+    def budget(self) -> dict[str, float]:
+        """The uncertainty budget's declared terms, flat, as a flight's summary states them.
+
+        D horizontally and vertically (m/s^2), eta (m/s^2), the bounds of the true thrust
+        gain relative to nominal, the upper bound of the unknown drag (1/m), and the gain
+        at hover with the nominal estimates, horizontal and vertical (m/s^2).
+        """
+        g = self.gains
+        lo, hi = g.b_inv_bounds_ratio
+        K = g.hover_gain()
+        return {
+            "budget_D_xy_mps2": float(max(g.D_mps2[0], g.D_mps2[1])),
+            "budget_D_z_mps2": float(g.D_mps2[2]),
+            "budget_eta_mps2": float(g.eta_mps2),
+            "budget_thrust_gain_ratio_min": round(1.0 / hi, 6),
+            "budget_thrust_gain_ratio_max": round(1.0 / lo, 6),
+            "budget_drag_max_per_m": float(g.drag_bounds_per_m[1]),
+            "budget_K_hover_xy_mps2": round(float(max(K[0], K[1])), 4),
+            "budget_K_hover_z_mps2": round(float(K[2]), 4),
+        }
+
+    def reaching_time_s(self, s0: np.ndarray) -> float:
+        """Bound on the time for s to reach the layer from s0 (m/s, per axis), s.
+
+        max_i max(0, |s0_i| - Phi_i) / eta (0 if inside; inf with ``budget_gain`` = 0,
+        where nothing is guaranteed).
+        """
+        g = self.gains
+        excess = float(np.max(np.maximum(np.abs(s0) - np.asarray(g.phi), 0.0)))
+        if g.budget_gain == 0.0:
+            return 0.0 if excess == 0.0 else math.inf
+        return excess / g.eta_mps2
 
     # -- tube interface -----------------------------------------------------------------
+    def outside_layer(self) -> bool:
+        """Whether the sliding variable has left its boundary layer: |s_i| > Phi_i on some axis.
+
+        Computed on the flight software's estimate (s of the last command). Inside the
+        layer the tube bound holds; outside it, the premise of the bound (a disturbance
+        within the design D) is gone (not in paper; :mod:`tubefly.sim.faults` uses it).
+        """
+        return _outside_layer(self.state)
+
     def bound_m(self) -> np.ndarray:
         """Guaranteed per-axis tracking-error bound, m.
 
@@ -352,6 +565,7 @@ class CascPositionLoop:
             self._rates,
             self._limits,
             self._filters,
+            self._budget,
         )
         return a, ref.jerk, ref.snap, self.thrust_per_throttle_hat
 
@@ -365,4 +579,5 @@ class CascPositionLoop:
             "casc_b_inv_hat_throttle_per_mps2": x[B_INV : B_INV + 1].copy(),
             "casc_drag_hat_per_m": self.drag_hat,
             "casc_prediction_error_throttle": x[E_P].copy(),
+            "casc_K_mps2": x[K_USED].copy(),
         }

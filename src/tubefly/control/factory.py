@@ -43,7 +43,7 @@ class ControllerKind(StrEnum):
     CASC = "casc"
     """The paper's composite adaptive sliding controller."""
     PID = "pid"
-    """The paper's PID baseline with the lab's standard gains."""
+    """The paper's PID baseline (gains: ``tubefly.control.pid``, with the measurement)."""
     PID_MATCHED = "pid-matched"
     """PID with CASC's closed-loop bandwidth (poles at -lambda and -K/Phi)."""
     SE3 = "se3"
@@ -58,7 +58,7 @@ GAINS_CLASS: dict[ControllerKind, type] = {
 }
 """The position-gains class of each kind."""
 
-StackKeys = ("attitude", "acceleration_filter_s")
+StackKeys = ("attitude", "acceleration_filter_s", "min_thrust_ratio")
 """Keys of a gains mapping that are not the position loop's."""
 
 
@@ -75,7 +75,7 @@ def default_position_gains(kind: ControllerKind | str) -> CascGains | PidGains |
     kind = _kind(kind)
     if kind is ControllerKind.PID_MATCHED:
         casc = CascGains()
-        return bandwidth_matched_gains(float(casc.lam[0]), float(casc.K[0] / casc.phi[0]))
+        return bandwidth_matched_gains(casc.lam, casc.layer_pole_radps())
     return GAINS_CLASS[kind]()
 
 
@@ -114,6 +114,9 @@ def validated_gains(gains: Any, prefix: str = "gains") -> Any:
     for f in dataclasses.fields(gains):
         name = f"{prefix}.{f.name}"
         value, default = getattr(gains, f.name), getattr(defaults, f.name)
+        if value is None and default is None:  # optional: taken from elsewhere
+            updates[f.name] = None
+            continue
         if isinstance(default, np.ndarray):
             arr = _numbers(name, value, None if np.ndim(value) == 0 else default.shape[0])
             arr = np.full(default.shape, float(arr)) if arr.ndim == 0 else arr
@@ -161,6 +164,7 @@ def resolve_gains(kind: ControllerKind | str, gains: Any = None) -> FlightGains:
     position: Any = default_position_gains(kind)
     attitude: Any = None
     accel_filter: Any = FlightGains().acceleration_filter_s
+    thrust_min: Any = FlightGains().min_thrust_ratio
     if gains is None:
         pass
     elif isinstance(gains, FlightGains):
@@ -172,6 +176,7 @@ def resolve_gains(kind: ControllerKind | str, gains: Any = None) -> FlightGains:
                 )
             position = gains.position
         attitude, accel_filter = gains.attitude, gains.acceleration_filter_s
+        thrust_min = gains.min_thrust_ratio
     elif isinstance(gains, cls):
         position = gains
     elif isinstance(gains, Mapping):
@@ -186,6 +191,7 @@ def resolve_gains(kind: ControllerKind | str, gains: Any = None) -> FlightGains:
         position = dataclasses.replace(position, **own)
         attitude = gains.get("attitude")
         accel_filter = gains.get("acceleration_filter_s", accel_filter)
+        thrust_min = gains.get("min_thrust_ratio", thrust_min)
     else:
         raise ConfigError(
             f"gains: expected None, {cls.__name__}, FlightGains or a mapping "
@@ -205,10 +211,14 @@ def resolve_gains(kind: ControllerKind | str, gains: Any = None) -> FlightGains:
     accel_filter = float(_numbers("gains.acceleration_filter_s", accel_filter, None))
     if accel_filter < 0.0:
         raise ConfigError(f"gains.acceleration_filter_s: must be >= 0 (got {accel_filter:g})")
+    thrust_min = float(_numbers("gains.min_thrust_ratio", thrust_min, None))
+    if not 0.0 <= thrust_min < 1.0:
+        raise ConfigError(f"gains.min_thrust_ratio: must be in [0, 1) (got {thrust_min:g})")
     return FlightGains(
         position=validated_gains(position, "gains"),
         attitude=validated_gains(attitude or AttitudeGains(), "gains.attitude"),
         acceleration_filter_s=accel_filter,
+        min_thrust_ratio=thrust_min,
     )
 
 
@@ -267,6 +277,7 @@ def make_flight_controller(
     gains: FlightGains | CascGains | PidGains | Se3Gains | Mapping[str, Any] | None = None,
     rate_hz: float = 500.0,
     output: ActuatorMode | str = ActuatorMode.THROTTLES,
+    idle_until_motion: bool = False,
 ) -> FlightController:
     """A complete flight controller (position loop, attitude loop, mixer).
 
@@ -281,6 +292,8 @@ def make_flight_controller(
         output: what the vehicle receives (:class:`ActuatorMode`): ``"throttles"``
             (needs ``nominal.thrust_per_throttle_N``), ``"rotor_thrusts"`` or
             ``"wrench"``; the command carries the thrust-gain estimate in every mode.
+        idle_until_motion: motors idle, loops not run, until the reference first moves
+            (landed before take-off; see :class:`FlightController`).
 
     Raises :class:`ConfigError` (one line naming the field) for any refused value.
     """
@@ -309,4 +322,6 @@ def make_flight_controller(
         output=mode,
         rate_hz=float(rate_hz),
         acceleration_filter_s=resolved.acceleration_filter_s,
+        idle_until_motion=idle_until_motion,
+        min_thrust_ratio=resolved.min_thrust_ratio,
     )

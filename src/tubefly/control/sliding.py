@@ -145,6 +145,61 @@ def control_law(l_hat: Arr, Y: Arr, b_inv_hat: F, u_r: Arr) -> Arr:
 
 
 # --------------------------------------------------------------------------------------
+# Uncertainty budget: the K that makes the boundary layer invariant (Sec. IV-C)
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def uncertainty_budget(
+    Y: Arr, u0: Arr, l_hat: Arr, b_inv_hat: F, a_lo: F, a_hi: F, b_lo: float, b_hi: float
+) -> tuple[Arr, F]:
+    """Model-error bound F per axis and ``beta_min``, for every plant within the bounds.
+
+    Not in paper (Slotine & Li, Applied Nonlinear Control, sec. 7.1.3, with the adaptive
+    parameterisation of Sec. IV-C). With (13) applied to (2)/(7),
+
+        s_dot = (a - b l_hat).Y + (beta - 1) u0 - beta K sat(s/Phi) + d,
+
+    where ``beta = b b_inv_hat`` and ``u0 = x_ddot_d - lambda x~_dot - f_bar`` (the bracket
+    of (13) without ``-K sat``). For every ``a`` in ``[a_lo, a_hi]`` and ``b`` in
+    ``[b_lo, b_hi]`` (``b_lo > 0``, Assumption 4) the first two terms are bounded by
+
+        F = sum_j max_corners |a_j - b l_hat_j| |Y_j| + max(|b_hi b_inv_hat - 1|,
+            |b_lo b_inv_hat - 1|) |u0|,
+
+    (|a - b l| is convex in (a, b), so its maximum over the box is at a corner) and
+    ``beta >= beta_min = b_lo b_inv_hat``. The estimates are known to the controller, so F
+    is evaluated at the current ones; the truth is only known to lie in the box.
+
+    Args: Y, l_hat ``(n_axes, n_params)``; u0 ``(n_axes,)``; b_inv_hat shared scalar or
+    ``(n_axes,)``; a_lo, a_hi: bounds of a, broadcast to l_hat; b_lo, b_hi: bounds of b.
+    Returns ``(F (n_axes,), beta_min)``.
+    """
+    lo = b_lo * l_hat
+    hi = b_hi * l_hat
+    err = np.maximum(
+        np.maximum(np.abs(a_lo - lo), np.abs(a_lo - hi)),
+        np.maximum(np.abs(a_hi - lo), np.abs(a_hi - hi)),
+    )
+    eps = np.maximum(np.abs(b_hi * b_inv_hat - 1.0), np.abs(b_lo * b_inv_hat - 1.0))
+    F = np.sum(err * np.abs(Y), axis=1) + eps * np.abs(u0)
+    return F, b_lo * b_inv_hat
+
+
+@njit(cache=True)
+def robust_gain(F_bound: Arr, D: F, eta: F, beta_min: F) -> Arr:
+    """The budget's K: ``K = (F + D + eta) / beta_min`` (Slotine & Li sec. 7.1.3).
+
+    With ``|d| <= D`` and F, beta_min from :func:`uncertainty_budget`, outside the layer
+    ``s_dot sgn(s) <= F + D - beta K <= -eta``: the layer ``|s| <= Phi`` is reached within
+    ``(|s(0)| - Phi) / eta`` and then never left (invariant), whatever the adaptation does,
+    as long as the estimates stay in their projection bounds. eta (not in paper): the
+    reaching margin, m/s^2 for the quadrotor.
+    """
+    return (F_bound + D + eta) / beta_min
+
+
+# --------------------------------------------------------------------------------------
 # Tracking-error adaptation (10)-(12), derived from V (9)
 # --------------------------------------------------------------------------------------
 

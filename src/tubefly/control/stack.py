@@ -32,7 +32,7 @@ from tubefly.control.se3 import geometric_attitude_control
 from tubefly.errors import ConfigError
 from tubefly.params import NominalVehicle
 from tubefly.rotation import quat_to_rotmat, rotate
-from tubefly.types import ActuatorMode, Command, ImuSample, Reference, State
+from tubefly.types import GRAVITY_MPS2, ActuatorMode, Command, ImuSample, Reference, State
 
 QUAT_NORM_TOLERANCE = 1e-3
 """Largest accepted | |q| - 1 | of an input quaternion."""
@@ -53,12 +53,15 @@ class AttitudeGains:
 
     lam: Lambda_a, 1/s; gain: K_a, rad/s^2; phi: Phi_a, rad/s. Small-error closed-loop
     poles at -lam and -gain/phi: roll and pitch at 15 and 30 rad/s, yaw at 4 and 8 rad/s.
-    The outer loops' poles are slower: CASC at lambda = 3 and K/Phi = 6.4 rad/s, the
-    default PID near 2.2 rad/s (Kp 6, Kd 4.5), the matched PID at 3 and 6.4 rad/s; so the
-    inner loop is at least 2.3x faster than the fastest outer pole and 5x faster than
-    lambda, while staying below the ESC's 40 rad/s (time constant 25 ms). Flying the track
-    scenario with roll/pitch poles anywhere from 10/20 to 25/50 rad/s changed CASC's peak
-    error by under 1 cm.
+    The outer loops' poles are slower: CASC at lambda = 3 and K/Phi at most 10 rad/s
+    horizontally (``CascGains.bandwidth_max_radps``: Phi grows when the budget's K would
+    make it faster), the default PID near 2.2 rad/s (Kp 6, Kd 4.5), the matched PID at 3
+    and 10 rad/s; so the inner loop is 1.5x faster than the fastest outer pole and 5x
+    faster than lambda, while staying below the ESC's 40 rad/s (time constant 25 ms).
+    World-1 flights with CASC's layer at 24 rad/s lost attitude control; at 14 rad/s they
+    did in aggressive stops with low collective thrust (the mixer saturating). Flying the
+    track scenario (old gains, K/Phi = 6.4 rad/s) with roll/pitch poles anywhere from 10/20
+    to 25/50 rad/s changed CASC's peak error by under 1 cm.
     """
 
     lam: np.ndarray = field(
@@ -89,12 +92,18 @@ class FlightGains:
     acceleration_filter_s: time constant, s, of the low-pass on the finite difference of
     velocity that stands in for a missing ``State.acceleration`` (not in paper; 0: the
     plain difference, which CASC's prediction filter then smooths together with its
-    input, keeping the prediction model exact).
+    input, keeping the prediction model exact).  min_thrust_ratio: the collective thrust
+    never drops below this share of the nominal weight (not in paper; PX4's MPC_THR_MIN
+    plays the same part): 0.3, so that the mixer keeps room for the moments when a
+    position loop asks for less (with zero thrust the attitude is lost, and with it every
+    axis; world-1 flights lost the tube that way when CASC's vertical K, near the layer's
+    edge, asked for a downward acceleration beyond free fall). 0: no floor.
     """
 
     position: Any = None
     attitude: AttitudeGains | None = None
     acceleration_filter_s: float = 0.0
+    min_thrust_ratio: float = 0.3
 
 
 class PositionLoop(Protocol):
@@ -322,6 +331,11 @@ class FlightController:
     rate only checks the gains, see ``make_flight_controller``). Time must increase from
     call to call: a repeated or earlier time is refused with
     :class:`ControllerInputError` (after an environment reset, call :meth:`reset`).
+    ``idle_until_motion`` (default False; the simulator sets it): landed on the ground
+    before take-off, the motors idle (zero command) and nothing is integrated until the
+    reference first moves (leaves the first call's position or has a velocity); the first
+    step after that starts the loops as a first call does. This keeps the ground contact,
+    which no loop models, out of the estimates and the sliding variable while waiting.
     When ``est.acceleration`` is None the acceleration CASC needs is estimated inside
     (:class:`AccelerationEstimate`, a finite difference of the velocity).
 
@@ -341,8 +355,11 @@ class FlightController:
         output: ActuatorMode | str = ActuatorMode.THROTTLES,
         rate_hz: float = 500.0,
         acceleration_filter_s: float = 0.0,
+        idle_until_motion: bool = False,
+        min_thrust_ratio: float = 0.0,
     ) -> None:
         self.nominal = nominal
+        self.idle_until_motion = bool(idle_until_motion)
         self.position_loop = position_loop
         self.attitude_gains = attitude_gains or AttitudeGains()
         try:
@@ -365,6 +382,8 @@ class FlightController:
         self._alloc_inv = np.linalg.inv(self._alloc)
         self._inertia = nominal.inertia.copy()
         self._acceleration = AccelerationEstimate(acceleration_filter_s)
+        self._thrust_min_N = float(min_thrust_ratio) * nominal.mass_kg * GRAVITY_MPS2
+        self._note_applied = getattr(position_loop, "note_applied", None)
         # Lee et al.'s SE(3) controller brings its own attitude law; the others share ours
         if getattr(position_loop, "attitude_law", "sliding") == "geometric":
             self._geometric = (position_loop.k_R, position_loop.k_W)
@@ -374,6 +393,8 @@ class FlightController:
 
     def _reset_own_state(self) -> None:
         self._last_t: float | None = None
+        self._idle_ref: Reference | None = None  # the reference while idling on the ground
+        self._moving = not self.idle_until_motion
         self.last_thrust_per_throttle = float("nan")
         self.last_attitude_sliding = np.zeros(3)
         self.last_quat_desired = np.array([1.0, 0.0, 0.0, 0.0])
@@ -429,7 +450,11 @@ class FlightController:
         t = self._checked_time(t_s)
         est = checked_state(est)
         ref = checked_reference(ref)
-        dt = 0.0 if self._last_t is None else t - self._last_t
+        if not self._moving and not self._reference_moved(ref):
+            self._last_t = t
+            return self._idle_command()
+        dt = 0.0 if self._last_t is None or not self._moving else t - self._last_t
+        self._moving = True
         self._last_t = t
         if est.acceleration is None:
             acc_estimate = self._acceleration.update(est.velocity, dt)
@@ -443,6 +468,28 @@ class FlightController:
             raise ControllerInputError(
                 f"FlightController.update: the compiled core refused an input ({first})"
             ) from None
+
+    def _reference_moved(self, ref: Reference) -> bool:
+        """Whether the reference has left the one of the first call, or has a velocity."""
+        if self._idle_ref is None:
+            self._idle_ref = ref
+        r0 = self._idle_ref
+        return bool(
+            np.abs(ref.position - r0.position).max() > 1e-6 or np.abs(ref.velocity).max() > 1e-6
+        )
+
+    def _idle_command(self) -> Command:
+        """Motors at idle (zero command), nothing integrated: landed, before take-off."""
+        zeros = np.zeros(4)
+        return Command(
+            throttles=zeros if self.output is ActuatorMode.THROTTLES else np.full(4, np.nan),
+            thrust_N=0.0,
+            moment_Nm=np.zeros(3),
+            rotor_thrusts_N=zeros,
+            output=self.output,
+            thrust_desired_N=0.0,
+            moment_desired_Nm=np.zeros(3),
+        )
 
     def _step(self, t: float, est: State, ref: Reference, dt: float) -> Command:
         a, a_dot, a_ddot, k_hat = self.position_loop.step(t, est, ref, dt)
@@ -459,11 +506,13 @@ class FlightController:
             )
         # collective thrust: the desired specific thrust projected on the body z axis
         z_body = rotate(est.quat, np.array([0.0, 0.0, 1.0]))
-        thrust = max(float(np.dot(a, z_body)), 0.0) * self.nominal.mass_kg
+        thrust = max(float(np.dot(a, z_body)) * self.nominal.mass_kg, self._thrust_min_N)
         if not np.isfinite(a).all():
             thrust = float("nan")
         # rotor commands under the estimated map k_hat (the thrust-gain estimate)
         u = mix(thrust, moment, self._alloc_inv, k_hat, self._u_max)
+        if self._note_applied is not None:  # the prediction error uses what was applied
+            self._note_applied(float(np.mean(u)))
         self.last_attitude_sliding = s_att
         self.last_quat_desired = q_d
         self.last_omega_desired = w_d

@@ -27,8 +27,11 @@ N_STATE = 17
 POS, VEL, QUAT, OMEGA, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
 
 
-# Layout of the scalar parameter vector of the compiled kernels (see Plant.__init__).
-P_MASS, P_KF, P_KAPPA, P_WMAX, P_IDLE, P_TAU = range(6)
+# Layout of the scalar parameter vector of the compiled kernels (see Plant.__init__):
+# mass, thrust and torque coefficients, rotor speed, idle, ESC lag, then the thrust
+# efficiency of each rotor (1: healthy; an injected rotor fault lowers it).
+P_MASS, P_KF, P_KAPPA, P_WMAX, P_IDLE, P_TAU, P_EFF = range(7)
+N_SCALARS = P_EFF + 4
 
 
 @njit(cache=True)
@@ -62,7 +65,7 @@ def derivative_into(
     my = 0.0
     mz = 0.0
     for i in range(4):
-        f = k_f * x[13 + i] * x[13 + i]  # eq. (21), truth: F_i = k_f w_i^2
+        f = k_f * scalars[P_EFF + i] * x[13 + i] * x[13 + i]  # eq. (21), truth: k_f w_i^2
         thrust += f
         mx += motor_xy[i, 1] * f
         my -= motor_xy[i, 0] * f
@@ -170,13 +173,14 @@ class Plant:
     def __init__(self, vehicle: VehicleParams, position_m: np.ndarray, quat: np.ndarray) -> None:
         self.vehicle = vehicle
         rotors = vehicle.rotors
-        scalars = np.zeros(6)
+        scalars = np.zeros(N_SCALARS)
         scalars[P_MASS] = vehicle.body.mass_kg
         scalars[P_KF] = rotors.thrust_coefficient_N_per_radps2
         scalars[P_KAPPA] = rotors.yaw_torque_coefficient_m
         scalars[P_WMAX] = rotors.rotor_speed_max_radps
         scalars[P_IDLE] = rotors.idle_fraction
         scalars[P_TAU] = rotors.esc_time_constant_s
+        scalars[P_EFF : P_EFF + 4] = 1.0
         self._args = (
             scalars,
             vehicle.inertia.copy(),
@@ -196,6 +200,17 @@ class Plant:
     def step(self, throttle: np.ndarray, disturbance: np.ndarray, dt: float) -> None:
         """Advance by dt (s) with throttle (4,) in [0, 1] and disturbance (3,) m/s^2, W."""
         rk4_step(self.x, throttle, disturbance, dt, *self._args, self._work, self.acceleration)
+
+    def set_rotor_efficiency(self, rotor: int, efficiency: float) -> None:
+        """Scale rotor ``rotor``'s thrust and reaction torque by ``efficiency`` (fault, truth)."""
+        if not 0 <= rotor < 4 or not 0.0 <= efficiency <= 1.0:
+            raise ValueError(f"rotor {rotor}, efficiency {efficiency}: need 0..3 and [0, 1]")
+        self._args[0][P_EFF + rotor] = efficiency
+
+    @property
+    def rotor_efficiency(self) -> np.ndarray:
+        """(4,) thrust efficiency of each rotor (1: healthy)."""
+        return self._args[0][P_EFF : P_EFF + 4].copy()
 
     def derivative(self, throttle: np.ndarray, disturbance: np.ndarray) -> np.ndarray:
         """The state derivative at the current state (for tests and linearisation)."""

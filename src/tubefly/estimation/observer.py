@@ -86,6 +86,11 @@ from tubefly.rotation import (
 )
 from tubefly.types import GRAVITY_MPS2, ImuSample, PoseSample, State
 
+NOISE_ADAPT_RATE = 0.02
+"""Weight of one pose's NIS / 6 in the adaptive pose-noise scale (about 50 poses)."""
+NOISE_SCALE_MAX = 16.0
+"""Largest adaptive pose-noise scale (4 times the datasheet's standard deviation)."""
+
 # --------------------------------------------------------------------------------------
 # The observer
 # --------------------------------------------------------------------------------------
@@ -161,6 +166,19 @@ class ErrorStateObserver:
     max_consecutive_rejections:
         After this many consecutive gated-out poses, the next pose resets position and
         attitude (gate lock-out recovery after divergence).
+    pose_latency_uncertainty_s:
+        How far the true pose latency may be from the assumed one, s (not in paper;
+        default 0: the latency is calibrated): the motion over that time, |v| and |omega|
+        times it, is added to the pose noise (a time offset seen as measurement noise),
+        so a latency error of that size is trusted less. It does not remove the bias a
+        latency error makes (the pose lags by |v| times the error), which only
+        estimating the time offset would.
+    adapt_pose_noise:
+        Scale the pose noise by the innovations' consistency (not in paper; Mohamed &
+        Schwarz, "Adaptive Kalman filtering for INS/GPS", J. Geodesy 73, 1999): an
+        exponential mean of NIS / 6 (each NIS capped at the gate), kept in [1, 16], so a
+        datasheet that understates the noise (or the IMU's) is found out instead of
+        gating every pose away. Consistent sensors leave it at 1.
     """
 
     name = "observer"
@@ -178,6 +196,8 @@ class ErrorStateObserver:
         history_s: float = 0.25,
         acceleration_cutoff_hz: float | None = 50.0,
         max_consecutive_rejections: int = 15,
+        pose_latency_uncertainty_s: float = 0.0,
+        adapt_pose_noise: bool = True,
     ) -> None:
         if not imu_rate_hz > 0:
             raise ConfigError(f"observer.imu_rate_hz: must be > 0 (got {imu_rate_hz!r})")
@@ -208,6 +228,15 @@ class ErrorStateObserver:
                 "observer.max_consecutive_rejections: must be >= 1 "
                 f"(got {max_consecutive_rejections!r})"
             )
+        if not 0.0 <= pose_latency_uncertainty_s <= 0.5:
+            raise ConfigError(
+                "observer.pose_latency_uncertainty_s: must be in [0, 0.5] s "
+                f"(got {pose_latency_uncertainty_s!r})"
+            )
+        self.pose_latency_uncertainty_s = float(pose_latency_uncertainty_s)
+        self.adapt_pose_noise = bool(adapt_pose_noise)
+        self.noise_scale = 1.0
+        """The adaptive pose-noise scale (1: the datasheet's noise; see adapt_pose_noise)."""
         self.imu_params = imu
         self.pose_params = pose
         self.imu_rate_hz = float(imu_rate_hz)
@@ -305,6 +334,7 @@ class ErrorStateObserver:
         if t_meas < self._t_init:
             return  # taken during the initialisation, arrived after it: superseded by it
         force = self._consecutive_rejections >= self.max_consecutive_rejections
+        r_var = self._pose_noise_var(t_meas)
         code, nis = pose_correct(
             self._t_hist,
             self._x_hist,
@@ -314,7 +344,7 @@ class ErrorStateObserver:
             t_meas,
             np.asarray(sample.position, dtype=float),
             np.asarray(sample.quat, dtype=float),
-            self._r_var,
+            r_var,
             self._psd,
             self._gate,
             force,
@@ -323,6 +353,10 @@ class ErrorStateObserver:
         if code == POSE_STALE:
             self._stale += 1
             return
+        if self.adapt_pose_noise and code != POSE_RESET and math.isfinite(nis):
+            ratio = min(nis, self._gate) / 6.0  # capped: one outlier moves it little
+            scale = self.noise_scale * (1.0 + NOISE_ADAPT_RATE * (ratio - 1.0))
+            self.noise_scale = min(max(scale, 1.0), NOISE_SCALE_MAX)
         if code == POSE_REJECTED:
             self._rejected += 1
             self._consecutive_rejections += 1
@@ -336,6 +370,44 @@ class ErrorStateObserver:
             self._nis_sum += nis
         self._consecutive_rejections = 0
         self._t_last_accepted = max(self._t_last_accepted, t_meas)
+
+    def _pose_noise_var(self, t_meas: float) -> np.ndarray:
+        """Pose noise variances (6,) for a pose of instant t_meas: scaled, plus latency.
+
+        The latency term uses the buffered state at the pose's instant (the last IMU
+        stamp at or before it), so a late pose is weighed as the same pose on time.
+        """
+        r_var = self._r_var * self.noise_scale
+        tau = self.pose_latency_uncertainty_s
+        if tau > 0.0:
+            stamps = np.where(self._t_hist <= t_meas, self._t_hist, -math.inf)
+            i = int(np.argmax(stamps)) if np.isfinite(stamps).any() else int(self._meta[0])
+            v = self._x_hist[i, X_VEL]
+            w = self._u_hist[i, 0:3] - self._x_hist[i, X_BG]
+            r_var = r_var + np.repeat([float(v @ v) * tau * tau, float(w @ w) * tau * tau], 3)
+        return r_var
+
+    def position_sigma_m(self) -> np.ndarray:
+        """Standard deviation of the position estimate per world axis, m (from P).
+
+        Before initialisation: the pose noise. Three of them bound the estimation error
+        with 99.7 % probability per axis when the filter is consistent.
+        """
+        if not self._initialised:
+            return np.full(3, math.sqrt(self._r_var[0]))
+        P = self._P_hist[self._meta[0]]
+        return np.sqrt(np.maximum(np.diag(P)[0:3], 0.0))
+
+    def position_uncertainty_xy_m(self, n_sigma: float = 3.0) -> float:
+        """``n_sigma`` times the largest horizontal standard deviation of the position, m.
+
+        The radius the planner's buffer must add so that the true position lies within
+        it of the estimate (``sqrt`` of the largest eigenvalue of P's horizontal block).
+        """
+        if not self._initialised:
+            return n_sigma * math.sqrt(self._r_var[0])
+        P = self._P_hist[self._meta[0]][0:2, 0:2]
+        return n_sigma * math.sqrt(max(float(np.linalg.eigvalsh(P)[-1]), 0.0))
 
     def _pose_instant(self, sample: PoseSample) -> float:
         """The instant (s) a pose is taken to describe: its stamp, or arrival - latency."""

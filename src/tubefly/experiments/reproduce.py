@@ -7,7 +7,14 @@ and the depth camera in the loop, and the same world seed for every controller:
 - world 2, CASC with the obstacle-count Phi law, sinusoid (Fig. 13);
 - world 2, CASC with a fixed tight Phi (Phi_min = 0.5 m/s), to test the claim that
   widening the boundary layer in the open saves energy (control effort compared);
-- extra rows (not with ``quick``): SE(3) and the bandwidth-matched PID on world 1.
+- world 1, the bandwidth-matched PID (CASC's closed-loop poles), sinusoid and steps:
+  the fair baseline, against which ``ratio_to_matched_pid`` is taken (the default PID's
+  ``ratio_to_pid`` is the paper's comparison, kept beside it);
+- extra rows (not with ``quick``): SE(3) on world 1.
+
+Every PID flies CASC's default buffer (the vehicle radius plus the corner of CASC's
+tube at Phi = 0.5 m/s, ``TubeConfig.fixed_buffer_m`` None), so a comparison isolates the
+controller.
 
 Control effort is the integral over the flight of sum_i (throttle_i - hover)^2 (s), the
 squared throttle deviation from the true hover throttle (not motor power).
@@ -15,6 +22,7 @@ squared throttle deviation from the true hover throttle (not motor power).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -44,7 +52,7 @@ def paper_runs(seed: int, quick: bool) -> list[Run]:
     """The runs of the reproduction, in table order."""
     runs = []
     for wind in ("sine", "steps"):
-        for kind, core in (("pid", True), ("casc", True), ("se3", False), ("pid-matched", False)):
+        for kind, core in (("pid", True), ("casc", True), ("se3", False), ("pid-matched", True)):
             runs.append(
                 Run(
                     f"world1-{kind}-{wind}",
@@ -110,9 +118,12 @@ COLUMNS = [
     "peak_xy_error_m",
     "rms_xy_error_m",
     "ratio_to_pid",
+    "ratio_to_matched_pid",
+    "tube_ratio_max",
     "frac_within_bound",
     "thrust_gain_max_rel_error",
-    "drag_x_rel_error_final",
+    "thrust_gain_mean_rel_error",
+    "drag_x_rel_error_mean",
     "min_clearance_m",
     "control_effort_throttle2_s",
     "phi_sections_mps",
@@ -122,14 +133,24 @@ COLUMNS = [
 
 
 def table_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per run, with the ratio to PID and the paper's value beside ours."""
+    """One row per run, with the ratios to both PIDs and the paper's value beside ours.
+
+    ``ratio_to_pid``: peak horizontal error over the default PID's in the same wind (the
+    paper's comparison); ``ratio_to_matched_pid``: over the bandwidth-matched PID's (the
+    fair one: same closed-loop poles). World 1 only.
+    """
+
+    def ratio(s: dict[str, Any], base: dict[str, Any] | None) -> float | None:
+        if base and base.get("peak_xy_error_m") and s.get("peak_xy_error_m") is not None:
+            return round(s["peak_xy_error_m"] / base["peak_xy_error_m"], 3)
+        return None
+
     rows = []
     for name, s in results.items():
         wind = s.get("disturbance")
-        pid = results.get(f"world1-pid-{wind}") if s.get("world") == "world1" else None
-        ratio = None
-        if pid and pid.get("peak_xy_error_m") and s.get("peak_xy_error_m") is not None:
-            ratio = round(s["peak_xy_error_m"] / pid["peak_xy_error_m"], 3)
+        world1 = s.get("world") == "world1"
+        pid = results.get(f"world1-pid-{wind}") if world1 else None
+        matched = results.get(f"world1-pid-matched-{wind}") if world1 else None
         sections = ("dense", "open", "sparse")
         phis = [s.get(f"phi_mean_{sec}_mps") for sec in sections]
         efforts = [s.get(f"control_effort_per_s_{sec}") for sec in sections]
@@ -144,10 +165,13 @@ def table_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
                 "status": s.get("status"),
                 "peak_xy_error_m": s.get("peak_xy_error_m"),
                 "rms_xy_error_m": s.get("rms_xy_error_m"),
-                "ratio_to_pid": ratio,
+                "ratio_to_pid": ratio(s, pid),
+                "ratio_to_matched_pid": ratio(s, matched),
+                "tube_ratio_max": s.get("tube_ratio_max"),
                 "frac_within_bound": s.get("frac_within_bound"),
                 "thrust_gain_max_rel_error": s.get("thrust_gain_max_rel_error"),
-                "drag_x_rel_error_final": s.get("drag_x_rel_error_final"),
+                "thrust_gain_mean_rel_error": s.get("thrust_gain_mean_rel_error"),
+                "drag_x_rel_error_mean": s.get("drag_x_rel_error_mean"),
                 "min_clearance_m": s.get("min_clearance_m"),
                 "control_effort_throttle2_s": s.get("control_effort_throttle2_s"),
                 "phi_sections_mps": None
@@ -206,4 +230,17 @@ def reproduce(
         "per section (world 2: dense / open / sparse): its mean there, per second.\n"
     )
     write_paper_figures(out_dir, logs, ordered, seed)
+    if importlib.util.find_spec("plotly") is not None:
+        from tubefly.viz.report import flight_report
+
+        flight_report(
+            {"seed": seed, "quick": quick, "runs": ordered, "rows": rows}, out_dir, logs=logs
+        )
+    if importlib.util.find_spec("rerun") is not None:  # one recording per run, ~3 MB each
+        from tubefly.sim.scenario import load_scenario
+        from tubefly.viz.recording import record_flight
+
+        for run in runs:
+            sc = load_scenario(run.scenario, **run.overrides)
+            record_flight(logs[run.name], sc, out_dir / run.name)
     return rows

@@ -649,8 +649,11 @@ class RtipPlanner:
             and not extends
         ):
             # the current plan still holds and the new candidate would not commit further:
-            # keep the plan (each switch steps the jerk, and with it the attitude rate)
-            return False, search, False
+            # keep the plan (each switch steps the jerk, and with it the attitude rate);
+            # the report then certifies nothing new of the primitive followed
+            kept = _Search(chosen=-1, n_checked=search.n_checked, goal_free=search.goal_free)
+            kept.clear_all = search.clear_all
+            return False, kept, False
         if search.chosen is not None:
             k = search.chosen
             seg = Segments(*(x[k] for x in (cands.t, cands.p, cands.v, cands.a, cands.j)))

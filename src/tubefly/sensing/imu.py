@@ -43,3 +43,8 @@ class Imu:
         self.accel_bias = self.accel_bias + self._accel_walk * w[6:9]
         self.gyro_bias = self.gyro_bias + self._gyro_walk * w[9:12]
         return ImuSample(stamp_s=t_s, accel=accel, gyro=gyro)
+
+    def step_bias(self, accel_mps2: np.ndarray, gyro_radps: np.ndarray) -> None:
+        """Add a step to the true biases (an injected fault, B frame)."""
+        self.accel_bias = self.accel_bias + np.asarray(accel_mps2, dtype=float)
+        self.gyro_bias = self.gyro_bias + np.asarray(gyro_radps, dtype=float)

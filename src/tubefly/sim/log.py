@@ -20,6 +20,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from tubefly.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Channel:
@@ -75,23 +77,49 @@ class FlightLog:
 
     @classmethod
     def load(cls, path: str | Path) -> FlightLog:
-        """Read a log written by :meth:`save`."""
+        """Read a log written by :meth:`save`.
+
+        Vectors are rebuilt from each column's ``channel`` and ``component`` metadata, not
+        from the column order, so a file whose columns were reordered loads the same.
+
+        Raises:
+            ConfigError: the file is not a tubefly log (a column without the metadata,
+                a missing or repeated component), in one line naming the column.
+        """
         table = pq.read_table(path)
         log = cls()
         meta = table.schema.metadata or {}
-        log.summary = json.loads(meta.get(b"tubefly.summary", b"{}"))
-        columns: dict[str, list[np.ndarray]] = {}
+        try:
+            log.summary = json.loads(meta.get(b"tubefly.summary", b"{}"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise ConfigError(f"log: {Path(path).name}: the summary metadata is not JSON") from None
+        parts: dict[str, dict[int, np.ndarray]] = {}
         for fld, col in zip(table.schema, table.columns, strict=True):
             m = {k.decode(): v.decode() for k, v in (fld.metadata or {}).items()}
+            missing = [k for k in ("channel", "unit", "frame", "component") if k not in m]
+            if missing:
+                raise ConfigError(f"log.{fld.name}: no {missing[0]!r} metadata (not a tubefly log)")
             name = m["channel"]
+            try:
+                k = int(m["component"])
+            except ValueError:
+                raise ConfigError(
+                    f"log.{fld.name}: component {m['component']!r} is not an integer"
+                ) from None
             if name not in log.channels:
                 log.channels[name] = Channel(name, m["unit"], 0, m["frame"])
-                columns[name] = []
-            columns[name].append(col.to_numpy())
-        for name, cols in columns.items():
+                parts[name] = {}
+            if k in parts[name]:
+                raise ConfigError(f"log.{fld.name}: component {k} of {name!r} appears twice")
+            parts[name][k] = col.to_numpy()
+        for name, comps in parts.items():
+            if sorted(comps) != list(range(len(comps))):
+                raise ConfigError(
+                    f"log.{name}: components {sorted(comps)} (expected 0..{len(comps) - 1})"
+                )
             ch = log.channels[name]
-            log.channels[name] = Channel(ch.name, ch.unit, len(cols), ch.frame)
-            log.data[name] = np.column_stack(cols) if cols else np.zeros((0, 0))
+            log.channels[name] = Channel(ch.name, ch.unit, len(comps), ch.frame)
+            log.data[name] = np.column_stack([comps[i] for i in range(len(comps))])
         return log
 
 

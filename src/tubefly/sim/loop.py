@@ -19,7 +19,8 @@ The flight ends with an :class:`ExitStatus` that reads as its reason, and return
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -27,15 +28,17 @@ import numpy as np
 from numba import njit
 
 from tubefly import __version__
+from tubefly.control.casc import CascGains
 from tubefly.control.factory import make_flight_controller
 from tubefly.control.stack import FlightController
 from tubefly.dynamics.disturbance import make_disturbance
 from tubefly.dynamics.plant import OMEGA, POS, QUAT, ROTOR, VEL, Plant
 from tubefly.errors import ConfigError
 from tubefly.estimation.base import Estimator, PerfectState
-from tubefly.estimation.observer import ErrorStateObserver
+from tubefly.estimation.observer import ErrorStateObserver, ObserverHealth
 from tubefly.params import NominalVehicle, VehicleParams
-from tubefly.planning.config import PlanReport
+from tubefly.planning.config import PlannerStatus, PlanReport
+from tubefly.planning.map import DepthView
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import BufferMode, collision_buffer, make_phi_law
 from tubefly.rotation import quat_from_yaw
@@ -43,6 +46,15 @@ from tubefly.sensing.depth import DepthCamera
 from tubefly.sensing.imu import Imu
 from tubefly.sensing.obstacles import count_obstacles
 from tubefly.sensing.pose import PoseSensor
+from tubefly.sim.events import CloudEvent, MapEvent, PlanEvent, RecordingEvent
+from tubefly.sim.failure import failure_cause
+from tubefly.sim.faults import (
+    FaultMonitor,
+    FaultSchedule,
+    GustDisturbance,
+    SlowDownReference,
+    reacts,
+)
 from tubefly.sim.log import Channel, FlightLog, LogRecorder
 from tubefly.sim.metrics import (
     control_effort,
@@ -119,6 +131,43 @@ def check_world_state(
     return STATE_OK, clearance, pole, hit
 
 
+STATE_TRACKING_LOST = 5
+
+
+@njit(cache=True)
+def check_mission_state(
+    x: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    ref: np.ndarray,
+    limit_m: float,
+    radius: float,
+    airborne: np.ndarray,
+) -> int:
+    """The truth checks of a hover or track tick without a world, in order.
+
+    check_state's codes, then STATE_COLLISION (once airborne, i.e. once the sphere's
+    bottom has been above the ground, the sphere touches the ground; ``airborne[0]``
+    holds that flag), then STATE_TRACKING_LOST (the position farther than ``limit_m``
+    from the reference position ``ref``).
+    """
+    code = check_state(x, lo, hi)
+    if code != STATE_OK:
+        return code
+    if x[2] > radius:
+        airborne[0] = 1.0
+    elif airborne[0] > 0.0 and x[2] - radius <= 0.0:
+        return STATE_COLLISION
+    d2 = (x[0] - ref[0]) ** 2 + (x[1] - ref[1]) ** 2 + (x[2] - ref[2]) ** 2
+    if d2 > limit_m * limit_m:
+        return STATE_TRACKING_LOST
+    return STATE_OK
+
+
+class FlightAbortedError(RuntimeError):
+    """The flight was stopped from outside (``should_stop``): its result is not wanted."""
+
+
 class ExitStatus(StrEnum):
     """Why a flight ended."""
 
@@ -134,6 +183,12 @@ class ExitStatus(StrEnum):
     """The vehicle left the world's box."""
     NUMERICAL_FAILURE = "NUMERICAL_FAILURE"
     """A non-finite value appeared in the state or in the flight software."""
+    TRACKING_LOST = "TRACKING_LOST"
+    """Hover or track: the true position left the reference by more than
+    ``mission.tracking_limit_m``."""
+    STOPPED = "STOPPED"
+    """Hover or track: the mission ran its length, but the fault monitor's reaction
+    held the vehicle stopped at the end (an alarm stood: :mod:`tubefly.sim.faults`)."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +198,7 @@ class FlightResult:
     status: ExitStatus
     summary: dict[str, Any]
     log: FlightLog
+    events: list[RecordingEvent] = field(default_factory=list)
 
 
 def log_channels(controller_diagnostics: dict[str, np.ndarray]) -> list[Channel]:
@@ -172,16 +228,48 @@ def log_channels(controller_diagnostics: dict[str, np.ndarray]) -> list[Channel]
         Channel("b_inv_true_throttle_per_mps2", "throttle/(m/s^2)"),
     ]
     for name, value in controller_diagnostics.items():
-        unit = name.rsplit("_", 1)[-1] if "_" in name else "-"
-        chans.append(Channel(name, unit, int(np.size(value))))
+        chans.append(Channel(name, unit_of(name), int(np.size(value))))
     return chans
+
+
+_UNIT_SUFFIXES = (
+    ("_throttle_per_mps2", "throttle/(m/s^2)"),
+    ("_per_m", "1/m"),
+    ("_m_s", "m s"),
+    ("_mps2", "m/s^2"),
+    ("_mps", "m/s"),
+    ("_radps", "rad/s"),
+    ("_rad", "rad"),
+    ("_ms", "ms"),
+    ("_m", "m"),
+    ("_s", "s"),
+    ("_N", "N"),
+    ("_throttle", "1"),
+    ("_count", "1"),
+)
+"""Name suffix -> unit, in the spelling of the log's own channels (longest suffix first)."""
+
+
+def unit_of(name: str) -> str:
+    """The unit of a logged signal named with its unit as suffix (``casc_s_mps``: m/s)."""
+    for suffix, unit in _UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            return unit
+    return "-"
 
 
 class Perception:
     """Depth camera -> point cloud -> obstacle count -> Phi law -> buffer -> planner.
 
     The camera casts its rays from the true pose (truth side) and builds the cloud with
-    the estimated pose; everything after it is flight software and sees only the cloud.
+    the estimated pose; everything after it is flight software and sees only the cloud,
+    the depth image and the estimated pose.
+
+    The boundary layer gives way to the plan (not in the paper): Phi may grow only if
+    the plan the planner has committed to keeps the larger buffer that the thicker tube
+    needs (:meth:`~tubefly.planning.rtip.RtipPlanner.plan_clear`); it is held otherwise.
+    And when no candidate could be committed to, the Phi law is asked for its thinnest
+    layer (``squeeze``), so clutter tightens the tube before the vehicle must stop.
     """
 
     def __init__(
@@ -209,10 +297,24 @@ class Perception:
                 f"scenario.tube.buffer: 'tube' needs a controller with a tube "
                 f"({controller.name} has none; allowed: fixed)"
             )
-        self.fixed_buffer_m = scenario.tube.fixed_buffer_m
         self.radius_m = nominal.radius_m
+        fixed = scenario.tube.fixed_buffer_m
+        if fixed is None:  # the buffer of CASC's default tube, at the law's first Phi
+            fixed = collision_buffer(
+                BufferMode.TUBE, self.radius_m, self.phi_law.phi / CascGains().lam
+            )
+        self.fixed_buffer_m = float(fixed)
+        self._lam = (
+            np.asarray(controller.position_loop.gains.lam, dtype=float) if has_tube else None
+        )
         self.n_obstacles = 0
         self.buffer_m = float("nan")
+        self.phi_applied = self.phi_law.phi
+        self.phi_holds = 0
+        self.seen_first_s: dict[int, float] = {}  # truth: pole -> first frame that met it
+        self.record_every = 0  # > 0: collect recording events every this many frames
+        self.events: list[RecordingEvent] = []
+        self._frames = 0
         self.latencies_ms: list[float] = []
         self.last_report: PlanReport | None = None
         if has_tube:
@@ -220,36 +322,96 @@ class Perception:
 
     def on_frame(self, t: float, true_x: np.ndarray, est: State, rng: np.random.Generator) -> None:
         """One depth frame: perceive, set Phi, replan."""
-        frame = self.camera.render(
+        frame, hits = self.camera.render_with_hits(
             self.geometry, true_x[POS], true_x[QUAT], est.position, est.quat, rng, stamp=t
         )
+        for pole in np.unique(hits[hits >= 0]).tolist():  # truth, for the metrics only
+            self.seen_first_s.setdefault(int(pole), t)
         # ground segmentation (flight software, from the cloud alone): the planner keeps
         # its paths above the ground by its altitude band, so ground returns only cost time
+        # (the depth image keeps them: they are the free-space record)
         points = frame.points_world
         points = points[points[:, 2] >= self.count_config.ground_z_m]
         self.n_obstacles = count_obstacles(points, self.count_config)
-        clear = self.last_report.goal_path_clear if self.last_report is not None else False
-        phi = self.phi_law.update(t, self.n_obstacles, clear)
+        report = self.last_report
+        clear = report.goal_path_clear if report is not None else False
+        squeeze = report.blocked if report is not None else False
+        phi = self.phi_law.update(t, self.n_obstacles, clear, squeeze=squeeze)
         bound = self.controller.bound_m()
         if bound is not None:
+            assert self._lam is not None
+            if phi > self.phi_applied + 1e-12:
+                wide = collision_buffer(
+                    self.buffer_mode, self.radius_m, np.maximum(bound, phi / self._lam)
+                )
+                if not self.planner.plan_clear(t, wide):
+                    phi = self.phi_applied  # the plan cannot take the thicker tube
+                    self.phi_holds += 1
+            self.phi_applied = phi
             self.controller.set_phi(phi)
+        # the bound the tube is heading for: after Phi grew, z (z_dot = -lambda z + Phi)
+        # rises toward Phi / lambda, and a plan certified with today's z would lose its
+        # buffer on the way
+        if bound is not None:
+            assert self._lam is not None
+            bound = np.maximum(bound, self.phi_applied / self._lam)
         self.buffer_m = collision_buffer(
             self.buffer_mode,
             self.radius_m,
             bound if bound is not None else 0.0,
             self.fixed_buffer_m,
         )
-        self.last_report = self.planner.on_cloud(t, points, est, self.buffer_m)
+        R_wc, _ = self.camera.optical_pose(est.position, est.quat)
+        view = DepthView(
+            stamp_s=t,
+            depth=frame.depth,
+            R_world_optical=R_wc,
+            origin_m=frame.origin_world,
+            focal_px=self.camera.focal_px,
+            max_range_m=self.camera.config.max_range_m,
+        )
+        self.last_report = self.planner.on_cloud(t, points, est, self.buffer_m, view=view)
         self.latencies_ms.append(self.last_report.latency_ms)
+        if self.record_every > 0 and self._frames % self.record_every == 0:
+            self._record(t, points)
+        self._frames += 1
+
+    def _record(self, t: float, points: np.ndarray) -> None:
+        """Recording events of this frame: its cloud, the planning cycle, the map."""
+        pl = self.planner
+        self.events.append(CloudEvent(t, points.copy()))
+        free, blocked = [], []
+        for path, ok in pl.checked_paths():
+            (free if ok else blocked).append(path)
+        committed, backup = pl.plan_paths(t)
+        self.events.append(
+            PlanEvent(
+                t,
+                candidates_free=free,
+                candidates_blocked=blocked,
+                committed=committed,
+                backup=backup,
+                emergency_stop=pl.status is PlannerStatus.EMERGENCY_STOP,
+            )
+        )
+        if self._frames % (60 * self.record_every) == 0:
+            self.events.append(MapEvent(t, pl.memory.points()))
 
 
 class Flight:
     """All subsystems of one flight, wired; :meth:`run` flies it once."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        record_every: int = 0,
+        truth: VehicleParams | None = None,
+        world: World | None = None,
+    ) -> None:
         self.scenario = scenario
         rates = scenario.rates
-        self.truth: VehicleParams = scenario.truth_vehicle()
+        self.truth: VehicleParams = scenario.truth_vehicle() if truth is None else truth
         self.nominal: NominalVehicle = scenario.nominal_vehicle(self.truth)
         # independent random streams per subsystem, all from the scenario seed
         seeds = np.random.SeedSequence(scenario.seed).spawn(4)
@@ -260,7 +422,9 @@ class Flight:
         self.world: World | None = None
         if scenario.world is not None:
             seed = scenario.seed if scenario.world.seed is None else scenario.world.seed
-            self.world = resolve_world(scenario.world.name, seed, **scenario.world.options())
+            if world is None:
+                world = resolve_world(scenario.world.name, seed, **scenario.world.options())
+            self.world = world
             start = np.array(self.world.start, dtype=float)
         self.plant = Plant(self.truth, start, quat_from_yaw(scenario.initial.yaw_rad))
         self.disturbance = make_disturbance(
@@ -269,7 +433,10 @@ class Flight:
             duration_s=scenario.duration_s,
             seed=int(rng_wind.integers(2**63)),
         )
+        if scenario.faults.gusts:
+            self.disturbance = GustDisturbance(self.disturbance, scenario.faults)
         self.imu = Imu(self.truth.imu, rates.imu_hz, rng_imu)
+        self.fault_schedule = FaultSchedule(scenario.faults, rates.physics_hz, self.plant, self.imu)
         faults = scenario.faults
         self.pose = PoseSensor(
             self.truth.pose_sensor,
@@ -291,7 +458,9 @@ class Flight:
                 imu_rate_hz=rates.imu_hz,
                 pose_latency_s=self.nominal.pose_sensor.latency_s,
             )
-        self.controller = make_flight_controller(scenario.controller.kind, self.nominal)
+        self.controller = make_flight_controller(
+            scenario.controller.kind, self.nominal, idle_until_motion=True
+        )
         self.reference: ReferenceSource
         self.perception: Perception | None = None
         if scenario.mission.kind is MissionKind.WORLD:
@@ -301,13 +470,25 @@ class Flight:
                 start_position=start,
                 goal=np.array(self.world.goal, dtype=float),
                 start_yaw=scenario.initial.yaw_rad,
+                fence=(self.world.bounds_min, self.world.bounds_max),
             )
             self.reference = self.planner
             self.perception = Perception(
                 scenario, self.world, self.nominal, self.controller, self.planner
             )
+            self.perception.record_every = int(record_every)
+            self.planner.record_checks = record_every > 0
         else:
             self.reference = make_reference_source(scenario.mission, start)
+        self.slowdown: SlowDownReference | None = None
+        if reacts(scenario):
+            self.slowdown = SlowDownReference(self.reference, scenario.monitor.stop_s)
+            self.reference = self.slowdown
+        self.monitor = FaultMonitor(scenario, rates.log_hz, self.slowdown)
+        self._outside_layer: Callable[[], bool] | None = getattr(
+            self.controller.position_loop, "outside_layer", None
+        )
+        self._observer = self.estimator if isinstance(self.estimator, ErrorStateObserver) else None
         self._mass_nominal_over_4 = self.nominal.mass_kg / 4.0
         self.min_clearance_m = float("inf")
         self.collision: tuple[float, str, int | None] | None = None
@@ -320,6 +501,35 @@ class Flight:
             log_channels(self.controller.position_loop.diagnostics() | extra),
             self.n_ticks // rates.ticks("log_hz") + 2,
         )
+
+    def _failure(self, status: str, log: FlightLog) -> dict[str, Any]:
+        """Failure cause of a world flight (:mod:`tubefly.sim.failure`), from truth."""
+        p = self.perception
+        goal = None if self.world is None else np.asarray(self.world.goal, dtype=float)
+        return failure_cause(
+            status,
+            log,
+            world=self.world,
+            vehicle_radius_m=self.nominal.radius_m,
+            seen_first_s={} if p is None else p.seen_first_s,
+            collision=self.collision,
+            goal=goal if self.scenario.mission.kind is MissionKind.WORLD else None,
+            goal_radius_m=self.scenario.planner.goal_radius_m,
+            map_distance=None if p is None else (lambda q: self.planner.memory.distance(q, 5.0)),
+        )
+
+    def _mission_failure(self, status: ExitStatus, t: float) -> dict[str, Any]:
+        """Collision and failure keys of a hover or track flight (no world)."""
+        hit = self.collision
+        cause = None
+        if status is not ExitStatus.COMPLETED:
+            cause = "hit_ground" if status is ExitStatus.COLLISION else status.value.lower()
+        return {
+            "collision_time_s": None if hit is None else round(hit[0], 4),
+            "collision_with": None if hit is None else hit[1],
+            "failure_cause": cause,
+            "failure_time_s": None if cause is None else round(t, 4),
+        }
 
     def _world_summary(self) -> dict[str, Any]:
         """Keys of a flight through a world: clearance, collision, planner figures."""
@@ -350,13 +560,25 @@ class Flight:
             "plan_ms_p99": round(float(np.percentile(lat, 99)), 4) if lat.size else None,
             "replans": counters.replans,
             "emergency_stops": counters.emergency_stops,
+            "backup_stops": counters.backup_stops,
+            "phi_holds": p.phi_holds,
         }
 
-    def _true_b_inv(self, throttles: np.ndarray) -> float:
-        """Secant thrust gain of the true rotor map at the collective throttle (metrics)."""
-        collective = float(np.mean(throttles))
-        total = 4.0 * float(self.truth.rotors.force_at_throttle(collective))
-        return self.truth.body.mass_kg * collective / total if total > 0 else np.nan
+    def _true_b_inv(self) -> float:
+        """Secant thrust gain of the true rotor map where the rotors are now (metrics).
+
+        m delta / sum F_i with F_i = k w_i^2 the rotors' forces and delta the mean throttle
+        their speeds w_i correspond to in steady state: the collective the rotors are
+        following after the ESC lag (the one CASC's model a = b lag(u) meets), not the
+        command of this instant, which the rotors have not reached yet.
+        """
+        r = self.truth.rotors
+        w = self.plant.x[ROTOR]
+        delta = float(
+            np.mean((w / r.rotor_speed_max_radps - r.idle_fraction) / (1 - r.idle_fraction))
+        )
+        total = float(np.sum(r.thrust_coefficient_N_per_radps2 * w * w))
+        return self.truth.body.mass_kg * delta / total if total > 0 and delta > 0 else np.nan
 
     def _log(self, t: float, est, ref, cmd: Command, d: np.ndarray) -> None:
         x = self.plant.x
@@ -383,7 +605,7 @@ class Flight:
             "disturbance": d,
             "b_inv_hat_throttle_per_mps2": self._mass_nominal_over_4
             / self.controller.last_thrust_per_throttle,
-            "b_inv_true_throttle_per_mps2": self._true_b_inv(cmd.throttles),
+            "b_inv_true_throttle_per_mps2": self._true_b_inv(),
         }
         values.update(self.controller.position_loop.diagnostics())
         p = self.perception
@@ -393,8 +615,18 @@ class Flight:
             values["plan_latency_ms"] = p.last_report.latency_ms if p.last_report else np.nan
         self.recorder.record(values)
 
-    def run(self) -> FlightResult:
-        """Fly until the mission ends or something ends the flight."""
+    def _monitor_step(self, t: float) -> None:
+        """One sample of the fault monitor (flight software: s and Phi on the estimate, health)."""
+        outside = None if self._outside_layer is None else self._outside_layer()
+        degraded = self._observer is not None and self._observer.health is ObserverHealth.DEGRADED
+        self.monitor.update(t, outside, degraded)
+
+    def run(self, should_stop: Callable[[], bool] | None = None) -> FlightResult:
+        """Fly until the mission ends or something ends the flight.
+
+        ``should_stop``: asked once per simulated second; True ends the flight with
+        :class:`FlightAbortedError` (its result is not wanted, e.g. its sweep is gone).
+        """
         sc = self.scenario
         rates = sc.rates
         imu_every, pose_every = rates.ticks("imu_hz"), rates.ticks("pose_hz")
@@ -419,6 +651,13 @@ class Flight:
             w = self.world
             geometry_args = (*w.geometry.args, w.bounds_min, w.bounds_max)
         airborne = False
+        mission_airborne = np.zeros(1)
+        limit = np.inf
+        if sc.mission.kind is not MissionKind.WORLD and sc.mission.tracking_limit_m is not None:
+            limit = float(sc.mission.tracking_limit_m)
+        schedule = self.fault_schedule
+        fault_tick = schedule.next_tick
+        stop_every = max(1, round(rates.physics_hz))
         status, reason = ExitStatus.COMPLETED, "mission completed"
         if goal is not None:
             status, reason = ExitStatus.TIMEOUT, f"goal not reached in {sc.duration_s:g} s"
@@ -428,6 +667,9 @@ class Flight:
         t = 0.0
         for k in range(self.n_ticks + 1):
             t = k * dt
+            if k >= fault_tick:
+                schedule.apply(k)
+                fault_tick = schedule.next_tick
             d = self.disturbance.sample(t, plant.x[POS])
             try:
                 if k % imu_every == 0:
@@ -449,18 +691,34 @@ class Flight:
                 break
             if k % log_every == 0:
                 self._log(t, est, ref, cmd, d)
+                self._monitor_step(t)
+                if should_stop is not None and k % stop_every == 0 and should_stop():
+                    raise FlightAbortedError(f"flight stopped from outside at t = {t:.3f} s")
             if k == self.n_ticks:
                 break
             plant.step(cmd.throttles, d, dt)
             t = (k + 1) * dt
             if geometry_args is None:
-                code = check_state(plant.x, lo, hi)
+                code = check_mission_state(
+                    plant.x, lo, hi, ref.position, limit, radius, mission_airborne
+                )
+                pole, hit = -1, int(Hit.GROUND)
             else:
                 airborne = airborne or plant.x[2] > radius
                 code, clearance, pole, hit = check_world_state(
                     plant.x, lo, hi, radius, airborne, goal_or_nan, goal_radius, *geometry_args
                 )
                 self.min_clearance_m = min(self.min_clearance_m, clearance)
+                if code == STATE_OK and limit < np.inf:
+                    err = plant.x[POS] - ref.position
+                    if float(err @ err) > limit * limit:
+                        code = STATE_TRACKING_LOST
+            if code == STATE_TRACKING_LOST:
+                err_m = float(np.linalg.norm(plant.x[POS] - ref.position))
+                status = ExitStatus.TRACKING_LOST
+                reason = f"{err_m:.2f} m from the reference (limit {limit:g} m) at t = {t:.3f} s"
+                self._log(t, est, ref, cmd, d)
+                break
             if code == STATE_NOT_FINITE:
                 status, reason = ExitStatus.NUMERICAL_FAILURE, "non-finite plant state"
                 self._log(t, est, ref, cmd, d)
@@ -481,9 +739,16 @@ class Flight:
                 self._log(t, est, ref, cmd, d)
                 break
         wall = time.perf_counter() - wall0
+        if status is ExitStatus.COMPLETED and self.monitor.stopped:
+            status = ExitStatus.STOPPED
+            reason = (
+                f"held stopped by the fault monitor at the end ({self.monitor.cause} alarm); "
+                f"mission {self.slowdown.delay_s(t) if self.slowdown else 0.0:.1f} s behind"
+            )
         summary = self._summary(status, reason, t, wall)
         log = self.recorder.finish(summary)
-        return FlightResult(status=status, summary=summary, log=log)
+        events = [] if self.perception is None else self.perception.events
+        return FlightResult(status=status, summary=summary, log=log, events=events)
 
     def _summary(self, status: ExitStatus, reason: str, t: float, wall: float) -> dict[str, Any]:
         log = self.recorder.finish({})
@@ -502,11 +767,19 @@ class Flight:
             "realtime_factor": round(t / wall, 2) if wall > 0 else None,
             "tubefly_version": __version__,
         }
-        summary.update(tracking_metrics(log, sc, self.truth.drag))
+        budget = getattr(self.controller.position_loop, "budget", None)
+        eta = None if budget is None else self.controller.position_loop.gains.eta_mps2
+        summary.update(tracking_metrics(log, sc, self.truth.drag, eta_mps2=eta))
+        if budget is not None:  # CASC states the uncertainty budget its K comes from
+            summary.update(budget())
         summary.update(estimation_metrics(log, sc.mission.wait_s))
         summary.update(control_effort(log, self.truth.hover_throttle))
         if self.world is not None:
             summary.update(self._world_summary())
+            summary.update(self._failure(status.value, log))
+        else:
+            summary.update(self._mission_failure(status, t))
+        summary.update(self.monitor.summary(t))
         status = getattr(self.estimator, "status", None)
         if status is not None:
             summary["observer_health"] = status.health.value
@@ -515,6 +788,22 @@ class Flight:
         return summary
 
 
-def fly(scenario: Scenario) -> FlightResult:
-    """Build and fly one scenario."""
-    return Flight(scenario).run()
+def fly(
+    scenario: Scenario,
+    *,
+    record_every: int = 0,
+    truth: VehicleParams | None = None,
+    world: World | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> FlightResult:
+    """Build and fly one scenario.
+
+    ``record_every`` > 0 also collects recording events (:mod:`tubefly.sim.events`): the
+    cloud and the planning cycle of every such depth frame, the map every 60th frame.
+    ``truth`` and ``world``: the true vehicle and the world, if already loaded (e.g.
+    shipped to a sweep's worker as :class:`~tubefly.sim.scenario.FlightInputs`); by
+    default they are read from the scenario's files. ``should_stop``: see
+    :meth:`Flight.run`.
+    """
+    flight = Flight(scenario, record_every=record_every, truth=truth, world=world)
+    return flight.run(should_stop)

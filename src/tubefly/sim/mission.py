@@ -7,7 +7,7 @@ same :class:`ReferenceSource` contract.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -67,10 +67,11 @@ class HoverMission:
         )
 
 
-def _chain_rule(f: tuple[float, ...], th: tuple[float, ...]) -> tuple[float, ...]:
+def chain_rule(f: tuple[Any, ...], th: tuple[float, ...]) -> tuple[Any, ...]:
     """Time derivatives 0..4 of f(theta(t)) (Faa di Bruno's formula).
 
-    ``f``: f and its first four derivatives in theta; ``th``: theta's time derivatives 1..4.
+    ``f``: f and its first four derivatives in theta (floats or arrays); ``th``: theta's
+    time derivatives 1..4.
     """
     f0, f1, f2, f3, f4 = f
     t1, t2, t3, t4 = th
@@ -118,8 +119,8 @@ class FigureEightMission(HoverMission):
         ax, ay = self.mission.eight_amplitude_m
         c, s = np.cos(th[0]), np.sin(th[0])
         c2, s2 = np.cos(2 * th[0]), np.sin(2 * th[0])
-        x = _chain_rule((ax * s, ax * c, -ax * s, -ax * c, ax * s), th[1:])
-        y = _chain_rule((ay * s2, 2 * ay * c2, -4 * ay * s2, -8 * ay * c2, 16 * ay * s2), th[1:])
+        x = chain_rule((ax * s, ax * c, -ax * s, -ax * c, ax * s), th[1:])
+        y = chain_rule((ay * s2, 2 * ay * c2, -4 * ay * s2, -8 * ay * c2, 16 * ay * s2), th[1:])
         d = [np.array([x[k], y[k], 0.0]) for k in range(5)]
         return Reference(
             position=base.position + d[0],

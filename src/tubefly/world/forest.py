@@ -85,12 +85,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import Field, FiniteFloat, ValidationError
 
-from tubefly.config import StrictModel, one_line
+from tubefly.config import StrictModel, check_plain, one_line
 from tubefly.errors import ConfigError
 
 POLE_RADIUS_M = 0.15
@@ -311,9 +311,13 @@ class World:
                 raise ConfigError(
                     f"world.{label}: {_fmt(p)} outside the bounds {_fmt(lo)} - {_fmt(hi)}"
                 )
+            if p[2] < 0.0:
+                raise ConfigError(f"world.{label}: {_fmt(p)} is below the ground (z >= 0)")
             inside = self.poles_containing(p)
             if inside.size:
                 raise ConfigError(f"world.{label}: inside pole {int(inside[0])}")
+        if np.array_equal(self.start, self.goal):
+            raise ConfigError(f"world.goal: {_fmt(self.goal)} is the start: nothing to fly")
         for k, s in enumerate(self.sections):
             if not isinstance(s, Section):
                 raise ConfigError(f"world.sections[{k}]: must be a Section (got {s!r})")
@@ -585,6 +589,8 @@ def preset(name: str, seed: int = 0, **options: Any) -> World:
         raise ConfigError(
             f"world: unknown preset {name!r} (expected one of {', '.join(PRESETS)})"
         ) from None
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+        raise ConfigError(f"world.seed: must be an integer in [0, 2^63) (got {seed!r})")
     return generator(seed, **options)
 
 
@@ -612,26 +618,26 @@ class BoundsSpec(StrictModel):
 class SectionSpec(StrictModel):
     """One ``[[sections]]`` entry of a world file (m, world frame)."""
 
-    name: str
+    name: Annotated[str, Field(max_length=200)]
     x_min_m: FiniteFloat
     x_max_m: FiniteFloat
     y_min_m: FiniteFloat | None = None
     y_max_m: FiniteFloat | None = None
-    n_poles: int | None = None
+    n_poles: Annotated[int, Field(ge=0, le=1_000_000)] | None = None
 
 
 class WorldFile(StrictModel):
     """The top level of a world file (see the module docstring for the format)."""
 
-    name: str = "custom"
-    seed: int | None = None
+    name: Annotated[str, Field(max_length=200)] = "custom"
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] | None = None
     pole_radius_m: FiniteFloat = POLE_RADIUS_M
     pole_height_m: FiniteFloat = POLE_HEIGHT_M
     start: tuple[FiniteFloat, FiniteFloat, FiniteFloat]
     goal: tuple[FiniteFloat, FiniteFloat, FiniteFloat]
     bounds: BoundsSpec
-    sections: list[SectionSpec] = Field(default_factory=list)
-    poles: list[PoleSpec] = Field(default_factory=list)
+    sections: Annotated[list[SectionSpec], Field(max_length=1000)] = Field(default_factory=list)
+    poles: Annotated[list[PoleSpec], Field(max_length=100_000)] = Field(default_factory=list)
 
 
 _INDEX = re.compile(r"\.(\d+)(?=[.\[]|$)")
@@ -644,10 +650,18 @@ def _validation_line(err: ValidationError) -> str:
     return _INDEX.sub(r"[\1]", field) + sep + rest
 
 
-def world_from_dict(data: dict[str, Any]) -> World:
-    """Build and validate a :class:`World` from a world-file table (see module docs)."""
+def world_from_dict(data: dict[str, Any], *, strict: bool = False) -> World:
+    """Build and validate a :class:`World` from a world-file table (see module docs).
+
+    ``strict``: the table was read from a file (plain data, nothing coerced; see
+    :func:`tubefly.config.validated`).
+    """
     try:
-        spec = WorldFile.model_validate(data)
+        if strict:
+            check_plain(data, "world")
+            spec = WorldFile.model_validate_json(json.dumps(data), strict=True)
+        else:
+            spec = WorldFile.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_validation_line(err)) from None
     b = spec.bounds
@@ -771,26 +785,58 @@ def save_world(world: World, path: str | Path) -> Path:
     return path
 
 
-def load_world(path: str | Path) -> World:
-    """Read and validate a world file (TOML or JSON by suffix; see the module docs)."""
+MAX_WORLD_FILE_BYTES = 16 * 1024 * 1024
+"""Largest world file read."""
+
+
+def read_world_text(path: str | Path) -> str:
+    """The text of a world file: a regular UTF-8 file of at most 16 MB (ConfigError else)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".toml", ".json"):
-        raise ConfigError(f"world file: {path.name}: suffix must be .toml or .json")
+        raise ConfigError(f"world file: {path.name[:80]}: suffix must be .toml or .json")
     try:
-        text = path.read_text()
+        if not path.is_file():
+            what = "is a folder" if path.is_dir() else "is not a regular file"
+            if not path.exists():
+                what = "no such file"
+            raise ConfigError(f"world file: {path.name[:80]}: {what}")
+        if path.stat().st_size > MAX_WORLD_FILE_BYTES:
+            raise ConfigError(
+                f"world file: {path.name[:80]}: larger than {MAX_WORLD_FILE_BYTES} bytes"
+            )
+        raw = path.read_bytes()
     except OSError as err:
-        raise ConfigError(f"world file: {path.name}: {err.strerror or err}") from None
+        raise ConfigError(f"world file: {path.name[:80]}: {err.strerror or err}") from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"world file: {path.name[:80]}: not UTF-8 text (byte {err.start}: {err.reason})"
+        ) from None
+
+
+def world_from_text(text: str, suffix: str, name: str = "world") -> World:
+    """Parse and validate a world file's text (``suffix`` ``.toml`` or ``.json``)."""
+    suffix = suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise ConfigError(f"world file: {name}: suffix must be .toml or .json")
     try:
         data = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
         msg = str(err).splitlines()[0]
-        raise ConfigError(
-            f"world file: {path.name}: not valid {suffix[1:].upper()}: {msg}"
-        ) from None
+        raise ConfigError(f"world file: {name}: not valid {suffix[1:].upper()}: {msg}") from None
+    except RecursionError:
+        raise ConfigError(f"world file: {name}: nested too deeply") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"world file: {path.name}: must hold a table of keys")
-    return world_from_dict(data)
+        raise ConfigError(f"world file: {name}: must hold a table of keys")
+    return world_from_dict(data, strict=True)
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world file (TOML or JSON by suffix; see the module docs)."""
+    path = Path(path)
+    return world_from_text(read_world_text(path), path.suffix, path.name[:80])
 
 
 def resolve_world(scenario: str, seed: int, **options: Any) -> World:

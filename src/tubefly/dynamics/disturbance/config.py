@@ -22,6 +22,13 @@ NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
 Vec3 = tuple[Finite, Finite, Finite]
 
+MAX_ACCEL_MPS2 = 100.0
+"""Largest disturbance parameter, m/s^2 (10 g: far beyond any wind a quadrotor meets)."""
+Accel = Annotated[float, Field(ge=-MAX_ACCEL_MPS2, le=MAX_ACCEL_MPS2, allow_inf_nan=False)]
+AccelMagnitude = Annotated[float, Field(ge=0.0, le=MAX_ACCEL_MPS2, allow_inf_nan=False)]
+AccelVec3 = tuple[Accel, Accel, Accel]
+Time = Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)]
+
 
 def _read_only(array: np.ndarray) -> np.ndarray:
     """``array`` marked read-only, so that views handed out by ``sample`` are safe."""
@@ -95,6 +102,9 @@ def _field_error(field: str, message: str, value: Any) -> ValidationError:
 class DisturbanceConfig(StrictModel):
     """Disturbance table of a scenario: the world-frame acceleration d(t) of eq. (17).
 
+    Every acceleration is at most :data:`MAX_ACCEL_MPS2` per component, times at most an
+    hour, and every value finite.
+
     The defaults reproduce the paper's crosswind (world y): ``kind="sine"`` gives Fig. 6a,
     ``kind="steps"`` the staircase described below for Fig. 6b. Only the parameters of the
     chosen ``kind`` may be set (see :class:`DisturbanceKind`); for every kind but ``none``
@@ -121,36 +131,54 @@ class DisturbanceConfig(StrictModel):
 
     kind: DisturbanceKind = DisturbanceKind.NONE
     """Which profile; see :class:`DisturbanceKind`."""
-    start_s: NonNegative = 0.0
+    start_s: Time = 0.0
     """Time before which d = 0 and at which the profile's clock starts, s (assumed)."""
 
-    vector_mps2: Vec3 = (0.0, 0.0, 0.0)
+    vector_mps2: AccelVec3 = (0.0, 0.0, 0.0)
     """``constant``: the acceleration, world frame, m/s^2."""
 
-    amplitude_mps2: NonNegative = 2.5
+    amplitude_mps2: AccelMagnitude = 2.5
     """``sine``: amplitude, m/s^2 (paper Fig. 6a: 2.5)."""
-    period_s: Positive = 5.0
+    period_s: Annotated[float, Field(ge=0.01, le=3600.0, allow_inf_nan=False)] = 5.0
     """``sine``: period, s (paper Fig. 6a: 5)."""
-    phase_rad: Finite = 0.0
+    phase_rad: Annotated[float, Field(ge=-100.0, le=100.0, allow_inf_nan=False)] = 0.0
     """``sine``: phase at ``start_s``, rad (assumed 0)."""
     axis: Vec3 = (0.0, 1.0, 0.0)
     """``sine``, ``steps``: direction in the world frame, normalised on load (paper: y)."""
 
-    times_s: tuple[NonNegative, ...] = (0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5)
+    times_s: Annotated[tuple[Time, ...], Field(max_length=10_000)] = (
+        0.0,
+        2.5,
+        5.0,
+        7.5,
+        10.0,
+        12.5,
+        15.0,
+        17.5,
+    )
     """``steps``: start time of each level after ``start_s``, s, strictly increasing (assumed)."""
-    levels_mps2: tuple[Finite, ...] = (0.0, 1.25, 2.5, 1.25, 0.0, -1.25, -2.5, -1.25)
+    levels_mps2: Annotated[tuple[Accel, ...], Field(max_length=10_000)] = (
+        0.0,
+        1.25,
+        2.5,
+        1.25,
+        0.0,
+        -1.25,
+        -2.5,
+        -1.25,
+    )
     """``steps``: level along ``axis`` from each of ``times_s``, m/s^2 (assumed; max 2.5)."""
-    steps_period_s: Positive | None = 20.0
+    steps_period_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] | None = 20.0
     """``steps``: repetition period, s, greater than the last time; ``None``: hold the last
     level for ever (assumed 20). Before ``times_s[0]`` of each period, d = 0."""
 
-    mean_mps2: Vec3 = (0.0, 0.0, 0.0)
+    mean_mps2: AccelVec3 = (0.0, 0.0, 0.0)
     """``gusts``: mean acceleration, world frame, m/s^2 (assumed 0)."""
-    sigma_mps2: tuple[NonNegative, NonNegative, NonNegative] = (1.0, 1.0, 0.0)
+    sigma_mps2: tuple[AccelMagnitude, AccelMagnitude, AccelMagnitude] = (1.0, 1.0, 0.0)
     """``gusts``: stationary standard deviation per world axis, m/s^2 (assumed)."""
-    length_scale_m: Positive = 10.0
+    length_scale_m: Annotated[float, Field(ge=0.01, le=1e5, allow_inf_nan=False)] = 10.0
     """``gusts``: Dryden turbulence length scale L, m (assumed)."""
-    airspeed_mps: Positive = 5.0
+    airspeed_mps: Annotated[float, Field(ge=0.01, le=1000.0, allow_inf_nan=False)] = 5.0
     """``gusts``: airspeed V through the turbulence, m/s (assumed: the paper's 5 m/s)."""
 
     @field_validator("axis")

@@ -10,10 +10,12 @@ Register them on the CLI group with ``main.add_command(sweep)`` and
 ``main.add_command(sweep_report)``. Without the CLI:
 ``python -m tubefly.experiments.sweeps.commands sweep SPEC --out DIR``.
 
-Exit codes: 0 done (flights recorded with an error do not change it; the summary line
-counts them), 1 the sweep could not go on
-(:class:`~tubefly.experiments.sweeps.runner.SweepError`; finished flights are kept, rerun
-to resume), 2 refused input (one line on stderr), 130 interrupted.
+Exit codes: 0 done, every flight of the sweep recorded without an error; 1 the sweep
+could not go on (:class:`~tubefly.experiments.sweeps.runner.SweepError`: ``--out`` in use
+by another sweep, a scheduler lost...; finished flights are kept, rerun to resume); 2
+refused input (one line on stderr, nothing written); 3 done, but some flights are
+recorded with an error (their count on stderr; ``--retry-failed`` flies them again); 130
+interrupted.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from typing import Any
 
 import click
 
-from tubefly.errors import refuse_bad_input
+from tubefly.config import check_out_dir
+from tubefly.errors import ConfigError, refuse_bad_input
 
 __all__ = ["standalone", "sweep", "sweep_report"]
 
@@ -57,7 +60,7 @@ def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 @click.option(
     "--out",
     required=True,
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     help="Output folder (flights/part-<key>.parquet, sweep.json); reused to resume.",
 )
 @click.option(
@@ -86,10 +89,18 @@ def sweep(
     quiet: bool,
 ) -> None:
     """Fly every flight of the sweep SPEC (TOML) into --out, skipping those already done."""
-    from tubefly.experiments.sweeps.runner import run_sweep
+    from tubefly.experiments.sweeps.runner import check_scheduler_address, run_sweep
     from tubefly.experiments.sweeps.spec import build_tasks, load_spec
 
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers: must be >= 1 (got {workers})")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
+    if not dry_run:
+        check_out_dir(out)
     parsed = load_spec(spec)
+    if parsed.n_flights >= 1000 and sys.stderr.isatty():  # building takes a while
+        click.echo(f"{parsed.name}: validating {parsed.n_flights} flights ...", err=True)
     tasks = build_tasks(parsed)
     axes = ", ".join(f"{a} x{len(v)}" for a, v in parsed.axes.items()) or "no axes"
     if dry_run:
@@ -107,15 +118,27 @@ def sweep(
     )
     wall = time.perf_counter() - t0
     per = f" (one every {wall / outcome.flown:.2f} s)" if outcome.flown else ""
+    corrupt = (
+        f"; {outcome.corrupt} corrupt part files moved to {out / 'corrupt'} and flown again"
+        if outcome.corrupt
+        else ""
+    )
     click.echo(
         f"{parsed.name}: {outcome.total} flights ({axes}): {outcome.skipped} already done, "
         f"{outcome.flown} flown in {wall:.1f} s{per}; {outcome.errors} with an error, "
-        f"{outcome.collisions} collisions -> {out / 'flights'}"
+        f"{outcome.collisions} collisions{corrupt} -> {out / 'flights'}"
     )
+    if outcome.errors_total:
+        click.echo(
+            f"error: {outcome.errors_total} of {outcome.total} flights are recorded with an "
+            "error (column 'error'); rerun with --retry-failed to fly them again",
+            err=True,
+        )
+        sys.exit(3)
 
 
 @click.command("sweep-report")
-@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out", type=click.Path(path_type=Path))
 @click.option("--no-plots", is_flag=True, help="Write only report.md.")
 @_one_line_errors
 def sweep_report(out: Path, no_plots: bool) -> None:

@@ -6,9 +6,18 @@ seeds. Per cell: the success rate and the collision rate with Wilson score inter
 planning latencies.
 
 Success: status ``GOAL_REACHED``; for flights without a world (``hover`` and ``track``
-missions, which end at ``COMPLETED``) ``COMPLETED`` counts as success as well. A flight
-recorded with an error (it raised) did not fly: it is left out of ``n`` and counted in
-the ``errors`` column instead.
+missions, which end at ``COMPLETED``) ``COMPLETED`` counts as success as well. Hover and
+track flights can fail: ``TRACKING_LOST`` (the truth left the reference by more than the
+scenario's limit), ``COLLISION`` (the ground), ``STOPPED`` (the fault monitor held the
+vehicle stopped at the end), ``OUT_OF_BOUNDS``, ``NUMERICAL_FAILURE``. A flight recorded
+with an error (it raised) did not fly: it is left out of ``n`` and counted in the
+``errors`` column instead.
+
+Besides the per-cell table: the failure causes (``failure_cause``: from
+:mod:`tubefly.sim.failure` for world flights, the status for the others) with their
+counts and Wilson intervals per cell (:func:`failure_table`), and, per cell, the
+statuses, the causes and what the fault monitor noticed (:func:`outcome_table`).
+Corrupt part files are skipped and counted in a note.
 
 Only the flights of the sweep's manifest (``OUT/sweep.json``, the spec of the last run)
 are counted; rows of other configurations in the same folder (an older spec or tubefly
@@ -17,6 +26,7 @@ version) are left out and said so.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,8 +41,10 @@ __all__ = [
     "CellStats",
     "Report",
     "cell_stats",
+    "failure_table",
     "is_success",
     "markdown_table",
+    "outcome_table",
     "plot_success",
     "wilson_interval",
     "write_report",
@@ -216,6 +228,109 @@ def markdown_table(stats: Sequence[CellStats], axes: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _groups(
+    rows: Sequence[Mapping[str, Any]],
+    axes: Sequence[str],
+    order: Mapping[str, Sequence[Any]] | None,
+) -> list[tuple[tuple[Any, ...], list[Mapping[str, Any]]]]:
+    """The flown rows (no error) grouped by cell, cells in the spec's order."""
+    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        if row.get("error") is None:
+            groups.setdefault(tuple(row.get(a) for a in axes), []).append(row)
+    order = order or {}
+    keys = sorted(
+        groups, key=lambda k: [_order_key(v, order.get(a)) for a, v in zip(axes, k, strict=True)]
+    )
+    return [(k, groups[k]) for k in keys]
+
+
+def _counts(values: Iterable[Any]) -> str:
+    """``a 3, b 1`` (most common first), or ``-``."""
+    tally: dict[str, int] = {}
+    for v in values:
+        if v is not None:
+            tally[str(v)] = tally.get(str(v), 0) + 1
+    items = sorted(tally.items(), key=lambda kv: (-kv[1], kv[0]))
+    return ", ".join(f"{k} {n}" for k, n in items) or "-"
+
+
+def failure_table(
+    rows: Sequence[Mapping[str, Any]],
+    axes: Sequence[str],
+    order: Mapping[str, Sequence[Any]] | None = None,
+) -> str:
+    """Failure causes per cell: k/n = % [Wilson 95 % interval] of each cause that occurred.
+
+    ``failure_cause`` of the flown flights (null for a success); a cell without a
+    failure has no line.
+    """
+    header = [*axes, "failure cause", "flights [95 % CI]"]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join("---" if i <= len(axes) else "---:" for i in range(len(header))) + "|",
+    ]
+    for key, flown in _groups(rows, axes, order):
+        n = len(flown)
+        causes: dict[str, int] = {}
+        for r in flown:
+            cause = r.get("failure_cause")
+            if cause is None and not is_success(r):
+                cause = str(r.get("status", "unknown")).lower()
+            if cause is not None:
+                causes[str(cause)] = causes.get(str(cause), 0) + 1
+        for cause, k in sorted(causes.items(), key=lambda kv: (-kv[1], kv[0])):
+            cells = [*(_fmt_value(v) for v in key), cause, _fmt_rate(k, n)]
+            lines.append("| " + " | ".join(cells) + " |")
+    if len(lines) == 2:
+        return "No flight failed.\n"
+    return "\n".join(lines) + "\n"
+
+
+def outcome_table(
+    rows: Sequence[Mapping[str, Any]],
+    axes: Sequence[str],
+    order: Mapping[str, Sequence[Any]] | None = None,
+) -> str:
+    """Per cell: the statuses, the failure causes, what the fault monitor noticed.
+
+    Columns: n, success (Wilson interval), statuses and causes (counts), the first
+    alarm's cause (counts: ``sliding`` |s| > Phi on the estimate, ``observer`` DEGRADED),
+    the median delay from the first fault to the first alarm after it, the median
+    mission time lost to the reaction, and the median peak horizontal error.
+    """
+    header = [
+        *axes,
+        "n",
+        "success [95 % CI]",
+        "statuses",
+        "failure causes",
+        "alarm (first)",
+        "median alarm latency (s)",
+        "median mission delay (s)",
+        "median peak xy error (m)",
+    ]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join("---" if i < len(axes) else "---:" for i in range(len(header))) + "|",
+    ]
+    for key, flown in _groups(rows, axes, order):
+        n = len(flown)
+        cells = [
+            *(_fmt_value(v) for v in key),
+            str(n),
+            _fmt_rate(sum(is_success(r) for r in flown), n),
+            _counts(r.get("status") for r in flown),
+            _counts(r.get("failure_cause") for r in flown),
+            _counts(r.get("alarm_cause") for r in flown),
+            _fmt_number(_median(r.get("alarm_latency_s") for r in flown), 2),
+            _fmt_number(_median(r.get("mission_delay_s") for r in flown), 2),
+            _fmt_number(_median(r.get("peak_xy_error_m") for r in flown), 3),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_success(
     rows: Sequence[Mapping[str, Any]],
     x_axis: str,
@@ -292,6 +407,12 @@ def write_report(out: str | Path, *, plots: bool = True) -> Report:
     table = read_flights(out)
     rows = table.to_pylist()
     notes: list[str] = []
+    corrupt = int((table.schema.metadata or {}).get(b"tubefly.corrupt", b"0"))
+    if corrupt:
+        notes.append(
+            f"{corrupt} corrupt part files in flights/ are skipped (the next run of the "
+            "sweep moves them to corrupt/ and flies them again)."
+        )
     if manifest is not None:
         keys = {t["key"] for t in manifest["tasks"]}
         mine = [r for r in rows if r["key"] in keys]
@@ -326,6 +447,11 @@ def write_report(out: str | Path, *, plots: bool = True) -> Report:
     ]
     lines += [f"Note: {n}" for n in notes] + ([""] if notes else [])
     markdown = "\n".join(lines) + "\n" + markdown_table(stats, axes)
+    markdown += "\n## Statuses, causes and alarms\n\n" + outcome_table(rows, axes, order)
+    markdown += (
+        "\n## Failure causes\n\nShare of the cell's flown flights, k/n = % "
+        "[Wilson 95 % interval].\n\n" + failure_table(rows, axes, order)
+    )
     written: list[Path] = []
     if plots:
         for x_axis in PLOT_AXES:
@@ -338,4 +464,16 @@ def write_report(out: str | Path, *, plots: bool = True) -> Report:
             markdown += "\n" + "\n".join(f"![{p.stem}]({p.name})" for p in written) + "\n"
     report_path = out / "report.md"
     report_path.write_text(markdown)
+    if importlib.util.find_spec("plotly") is not None:  # the interactive, offline report
+        from tubefly.viz.report import sweep_report_html
+
+        sweep_report_html(
+            out / "report.html",
+            rows,
+            axes,
+            title=f"Sweep {name} (base {base})",
+            order=order,
+            figures=written,
+            notes=notes,
+        )
     return Report(markdown, report_path, tuple(written), tuple(stats))

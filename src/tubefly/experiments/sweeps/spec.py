@@ -33,13 +33,23 @@ Axes and the scenario overrides they map onto (:data:`AXES`):
   ``world.n_poles = round(density * 1200 / 100)`` for world1's 60 x 20 m forest. At most
   one of ``n_poles`` and ``density_per_100m2``.
 - ``phi_law`` (kinds): ``phi_law.kind``; a kind other than the base's replaces the table.
+- ``fault`` (names): the ``faults`` table (:class:`~tubefly.sim.scenario.Faults`), replaced
+  whole by a named set of faults: one of :data:`FAULT_PRESETS` (``none``,
+  ``rotor_loss_20`` / ``_30`` / ``_40``, ``gust``, ``gust_10``, ``pose_dropout``,
+  ``imu_bias``: faults
+  beyond the budget, mid-flight at t = 10 s) or one the spec defines itself in a
+  ``[fault_presets.NAME]`` table (a ``faults`` table).
 - ``seeds`` (integers, a list or ``{start, count}``): ``seed`` (sensor noise, wind and,
   for preset worlds, the forest).
 
 Numeric axes take a list or an inclusive linspace table ``{start, stop, num}``. An
-unknown axis or key, an empty range, a duplicate value or a value a scenario refuses is
-refused with a one-line :class:`~tubefly.errors.ConfigError` naming it; every flight's
-scenario is built (validated) before any flight runs.
+unknown axis or key, an empty range, a duplicate value, more than :data:`MAX_FLIGHTS`
+flights or a value a scenario refuses is refused with a one-line
+:class:`~tubefly.errors.ConfigError` naming it; every flight's scenario, with the files
+it reads, is built (validated) before any flight runs. Relative paths (the base, and a
+``vehicle`` or ``world.name`` in the overrides) are taken relative to the spec's folder;
+each flight's task carries the contents of its files
+(:class:`~tubefly.sim.scenario.FlightInputs`), so workers need none of them.
 """
 
 from __future__ import annotations
@@ -47,7 +57,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,13 +64,17 @@ from typing import Any
 
 import pyarrow as pa
 
+from tubefly.config import check_plain
 from tubefly.dynamics.disturbance import DisturbanceConfig, DisturbanceKind
 from tubefly.errors import ConfigError
 from tubefly.experiments.sweeps.keys import flight_key
-from tubefly.sim.scenario import MissionKind, Scenario, load_scenario
+from tubefly.params import parse_toml, read_text
+from tubefly.sim.scenario import FlightInputs, MissionKind, Scenario, load_inputs, resolve_paths
 
 __all__ = [
     "AXES",
+    "FAULT_PRESETS",
+    "MAX_FLIGHTS",
     "WORLD1_FOREST_AREA_M2",
     "AxisInfo",
     "FlightTask",
@@ -74,6 +87,39 @@ __all__ = [
 
 WORLD1_FOREST_AREA_M2 = 1200.0
 """Area of world 1's forest (60 x 20 m, paper Sec. VII-A), for ``density_per_100m2``."""
+
+MAX_FLIGHTS = 1_000_000
+"""Most flights of one sweep."""
+
+_NO_FAULTS: dict[str, Any] = {
+    "pose_dropouts_s": [],
+    "pose_outliers": [],
+    "rotor_losses": [],
+    "gusts": [],
+    "imu_bias_steps": [],
+}
+
+FAULT_PRESETS: dict[str, dict[str, Any]] = {
+    "none": {},
+    **{
+        f"rotor_loss_{pct}": {"rotor_losses": [{"rotor": 0, "fraction": pct / 100, "t_s": 10.0}]}
+        for pct in (20, 30, 40)
+    },
+    "gust": {"gusts": [{"t_s": 10.0, "duration_s": 2.0, "vector_mps2": [0.0, 6.0, 0.0]}]},
+    "gust_10": {"gusts": [{"t_s": 10.0, "duration_s": 2.0, "vector_mps2": [0.0, 10.0, 0.0]}]},
+    "pose_dropout": {"pose_dropouts_s": [[10.0, 11.0]]},
+    "imu_bias": {
+        "imu_bias_steps": [{"t_s": 10.0, "accel_mps2": [0.3, 0.0, 0.0], "gyro_radps": [0, 0, 0.01]}]
+    },
+}
+"""Named faults of the ``fault`` axis (the ``faults`` table each sets), at t = 10 s.
+
+``rotor_loss_N``: the front-right rotor loses N % of its thrust. ``gust``, ``gust_10``:
+6 or 10 m/s^2 along y for 2 s, above the horizontal disturbance bound CASC's gain is
+designed for (the paper's 2.5 m/s^2 crosswind; CASC declares 3 m/s^2). ``pose_dropout``:
+no pose for 1 s. ``imu_bias``: the accelerometer's bias steps by 0.3 m/s^2 on x, the
+gyro's by 0.01 rad/s on z. ``none``: no fault.
+"""
 
 
 # --------------------------------------------------------------------------------------
@@ -105,11 +151,12 @@ AXES: dict[str, AxisInfo] = {
         "float", pa.float64(), "world.n_poles = round(density * 12) (world1, 1200 m^2)"
     ),
     "phi_law": AxisInfo("str", pa.string(), "phi_law.kind"),
+    "fault": AxisInfo("str", pa.string(), "faults (a named set: FAULT_PRESETS or the spec's)"),
     "seeds": AxisInfo("seed", pa.int64(), "seed"),
 }
 """Every axis a spec may vary, in the order of the columns."""
 
-_SPEC_KEYS = ("name", "description", "base", "overrides", "axes")
+_SPEC_KEYS = ("name", "description", "base", "overrides", "axes", "fault_presets", "parts")
 
 
 def _axis_column(axis: str) -> str:
@@ -130,6 +177,11 @@ class SweepSpec:
         axes: axis name -> its values, in the spec's order (the Cartesian product).
         description: free text.
         raw: the spec table as read (for the manifest).
+        root: the spec's folder: relative paths of the overrides are taken against it.
+        fault_presets: the ``fault`` axis's names -> their ``faults`` tables.
+        parts: sub-sweeps whose union this sweep is (``[[parts]]`` tables, each with its
+            own base, overrides and axes); then ``axes`` lists every part's axes and
+            ``base`` as one more, with the values of all parts, for the report.
     """
 
     name: str
@@ -139,10 +191,15 @@ class SweepSpec:
     axes: dict[str, tuple[Any, ...]]
     description: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
+    root: Path = field(default_factory=Path.cwd)
+    fault_presets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    parts: tuple[SweepSpec, ...] = ()
 
     @property
     def n_flights(self) -> int:
-        """Number of flights of the product."""
+        """Number of flights of the product (of every part's product, with parts)."""
+        if self.parts:
+            return sum(part.n_flights for part in self.parts)
         return math.prod(len(v) for v in self.axes.values())
 
 
@@ -163,8 +220,8 @@ def _linspace(axis: str, table: Mapping[str, Any]) -> list[float]:
     for key, value in (("start", start), ("stop", stop)):
         if not _is_number(value) or not math.isfinite(value):
             raise ConfigError(f"{where}.{key}: must be a finite number (got {value!r})")
-    if not isinstance(num, int) or isinstance(num, bool) or num < 0:
-        raise ConfigError(f"{where}.num: must be an integer >= 0 (got {num!r})")
+    if not isinstance(num, int) or isinstance(num, bool) or num < 0 or num > MAX_FLIGHTS:
+        raise ConfigError(f"{where}.num: must be an integer in [0, {MAX_FLIGHTS}] (got {num!r})")
     if num == 0:
         raise ConfigError(f"{where}: empty range (num = 0)")
     if num == 1:
@@ -182,9 +239,11 @@ def _axis_values(axis: str, raw: Any) -> tuple[Any, ...]:
         if unknown:
             raise ConfigError(f"{where}.{unknown[0]}: unknown key (seeds are {{start, count}})")
         start, count = raw.get("start", 0), raw.get("count")
-        for key, value in (("start", start), ("count", count)):
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ConfigError(f"{where}.{key}: must be an integer >= 0 (got {value!r})")
+        for key, value, top in (("start", start, 2**62), ("count", count, MAX_FLIGHTS)):
+            if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value <= top:
+                raise ConfigError(
+                    f"{where}.{key}: must be an integer in [0, {top}] (got {value!r})"
+                )
         if count == 0:
             raise ConfigError(f"{where}: empty range (count = 0)")
         return tuple(range(start, start + count))
@@ -200,6 +259,7 @@ def _axis_values(axis: str, raw: Any) -> tuple[Any, ...]:
     if not values:
         raise ConfigError(f"{where}: empty range")
     out: list[Any] = []
+    seen: set[Any] = set()
     for i, value in enumerate(values):
         at = f"{where}[{i}]"
         if kind == "str":
@@ -210,11 +270,13 @@ def _axis_values(axis: str, raw: Any) -> tuple[Any, ...]:
                 raise ConfigError(f"{at}: must be a finite number (got {value!r})")
             value = float(value)
         else:  # int, seed
-            if not _is_number(value) or not float(value).is_integer() or value < 0:
+            ok = _is_number(value) and math.isfinite(value) and float(value).is_integer()
+            if not ok or not 0 <= value < 2**62:
                 raise ConfigError(f"{at}: must be an integer >= 0 (got {value!r})")
             value = int(value)
-        if value in out:
+        if value in seen:
             raise ConfigError(f"{at}: duplicate value {value!r}")
+        seen.add(value)
         out.append(value)
     return tuple(out)
 
@@ -232,9 +294,14 @@ def parse_spec(
     Raises:
         ConfigError: one line naming the first refused key or axis.
     """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"sweep: must be a table (got {type(data).__name__})")
+    check_plain(dict(data), "sweep")
     unknown = sorted(set(data) - set(_SPEC_KEYS))
     if unknown:
         raise ConfigError(f"sweep.{unknown[0]}: unknown key (allowed: {', '.join(_SPEC_KEYS)})")
+    if "parts" in data:
+        return _parse_parts(data, name=name, root=root)
     base = data.get("base")
     if not isinstance(base, str) or not base:
         raise ConfigError(f"sweep.base: must name a scenario (got {base!r})")
@@ -254,35 +321,100 @@ def parse_spec(
         axes[axis] = _axis_values(axis, raw)
     if "n_poles" in axes and "density_per_100m2" in axes:
         raise ConfigError("sweep.axes.density_per_100m2: cannot be combined with n_poles")
+    n_flights = math.prod(len(v) for v in axes.values())
+    if n_flights > MAX_FLIGHTS:
+        raise ConfigError(
+            f"sweep.axes: {n_flights} flights, more than {MAX_FLIGHTS} (split the sweep)"
+        )
+    presets = _fault_presets(data.get("fault_presets", {}))
+    for i, value in enumerate(axes.get("fault", ())):
+        if value not in presets:
+            raise ConfigError(
+                f"sweep.axes.fault[{i}]: unknown fault {value!r} (allowed: {', '.join(presets)}"
+                ", or a [fault_presets.NAME] table)"
+            )
+    root = (root or Path.cwd()).absolute()
     base_ref = base
     if base.endswith(".toml") or "/" in base or os.sep in base:
         path = Path(base)
         if not path.is_absolute():
-            path = (root or Path.cwd()) / path
-        base_ref = str(path.resolve())
+            path = root / path
+        base_ref = str(path.absolute())
     return SweepSpec(
         name=str(data.get("name", name)),
         base=base,
         base_ref=base_ref,
-        overrides=dict(overrides),
+        overrides=resolve_paths(dict(overrides), root),
         axes=axes,
         description=str(data.get("description", "")),
         raw=dict(data),
+        root=root,
+        fault_presets=presets,
     )
+
+
+def _parse_parts(data: Mapping[str, Any], *, name: str, root: Path | None) -> SweepSpec:
+    """A sweep that is the union of ``[[parts]]``: each a spec of its own (base, axes).
+
+    Keys beside ``parts`` (other than name and description) are refused: each part
+    carries its own base, overrides, axes and fault presets.
+    """
+    parts_raw = data["parts"]
+    extra = sorted(set(data) - {"name", "description", "parts"})
+    if extra:
+        raise ConfigError(f"sweep.{extra[0]}: goes inside each [[parts]] table of a sweep of parts")
+    if not isinstance(parts_raw, list) or not parts_raw:
+        raise ConfigError("sweep.parts: must be a non-empty list of [[parts]] tables")
+    sweep_name = str(data.get("name", name))
+    parts = []
+    for i, part in enumerate(parts_raw):
+        if not isinstance(part, Mapping):
+            raise ConfigError(f"sweep.parts[{i}]: must be a table")
+        if "parts" in part or "name" in part:
+            raise ConfigError(f"sweep.parts[{i}]: a part has no name or parts of its own")
+        try:
+            parts.append(parse_spec(part, name=sweep_name, root=root))
+        except ConfigError as err:
+            raise ConfigError(f"sweep.parts[{i}].{str(err).removeprefix('sweep.')}") from None
+    axes: dict[str, list[Any]] = {"base": []}
+    for part in parts:
+        if part.base not in axes["base"]:
+            axes["base"].append(part.base)
+        for axis, values in part.axes.items():
+            known = axes.setdefault(axis, [])
+            known.extend(v for v in values if v not in known)
+    total = sum(part.n_flights for part in parts)
+    if total > MAX_FLIGHTS:
+        raise ConfigError(f"sweep.parts: {total} flights, more than {MAX_FLIGHTS} (split it)")
+    return SweepSpec(
+        name=sweep_name,
+        base=", ".join(axes["base"]),
+        base_ref="",
+        overrides={},
+        axes={axis: tuple(values) for axis, values in axes.items()},
+        description=str(data.get("description", "")),
+        raw=dict(data),
+        root=(root or Path.cwd()).absolute(),
+        parts=tuple(parts),
+    )
+
+
+def _fault_presets(table: Any) -> dict[str, dict[str, Any]]:
+    """:data:`FAULT_PRESETS` and the spec's own ``[fault_presets.NAME]`` tables."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"sweep.fault_presets: must be a table of tables (got {table!r})")
+    out = dict(FAULT_PRESETS)
+    for name, faults in table.items():
+        if not isinstance(faults, dict):
+            raise ConfigError(f"sweep.fault_presets.{name}: must be a faults table")
+        out[name] = dict(faults)
+    return out
 
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec file (TOML); see the module docstring."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"sweep: no such file {path}") from None
-    except IsADirectoryError:
-        raise ConfigError(f"sweep: {path} is a folder, not a spec file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"sweep: {path.name} is not valid TOML ({err})") from None
+    data = parse_toml(read_text(path, "sweep"), path.name, "sweep")
     return parse_spec(data, name=path.stem, root=path.parent)
 
 
@@ -295,21 +427,24 @@ def load_spec(path: str | Path) -> SweepSpec:
 class FlightTask:
     """One flight of a sweep: everything a worker needs, and nothing else.
 
-    The flight is a pure function of ``(base, overrides)``:
-    ``fly(load_scenario(base, **overrides))``.
+    The flight is a pure function of ``inputs``: the validated scenario and the contents
+    of the files it reads (built from ``load_inputs(base, **overrides)`` by the
+    submitting process), so a worker reads no file.
 
     Attributes:
-        key: :func:`flight_key` of the scenario (computed when the task is built).
-        base: what ``load_scenario`` is given (shipped name or absolute path).
-        overrides: the scenario overrides (the spec's, merged with the axes').
+        key: :func:`flight_key` of the inputs (computed when the task is built).
+        base: what ``load_inputs`` was given (shipped name or absolute path).
+        overrides: the scenario overrides (the spec's, merged with the axes'), for the row.
         labels: the row's leading columns: sweep name, base, mission and every axis
             column (the swept value, or the flight's effective value if not swept).
+        inputs: what the worker flies.
     """
 
     key: str
     base: str
     overrides: dict[str, Any]
     labels: dict[str, Any]
+    inputs: FlightInputs | None = None
 
 
 def _merge(into: dict[str, Any], extra: Mapping[str, Any], base: Scenario) -> dict[str, Any]:
@@ -390,7 +525,9 @@ def _check_axis_applies(spec: SweepSpec, base: Scenario) -> None:
             raise ConfigError(f"sweep.axes.{axis}: needs a world1 base ({spec.base!r} has {what})")
 
 
-def _axis_overrides(point: Mapping[str, Any], base: Scenario) -> dict[str, Any]:
+def _axis_overrides(
+    point: Mapping[str, Any], base: Scenario, presets: Mapping[str, dict[str, Any]]
+) -> dict[str, Any]:
     """Scenario overrides of one point of the product (axis -> value)."""
     over: dict[str, Any] = {}
     if "controller" in point:
@@ -399,6 +536,8 @@ def _axis_overrides(point: Mapping[str, Any], base: Scenario) -> dict[str, Any]:
         over["phi_law"] = {"kind": point["phi_law"]}
     if "seeds" in point:
         over["seed"] = point["seeds"]
+    if "fault" in point:
+        over["faults"] = {**_NO_FAULTS, **presets[point["fault"]]}
     if "speed_mps" in point:
         over["planner"] = {"v_max_mps": point["speed_mps"]}
     if "n_poles" in point:
@@ -431,6 +570,7 @@ def _labels(spec: SweepSpec, point: Mapping[str, Any], sc: Scenario) -> dict[str
             n_poles * 100.0 / WORLD1_FOREST_AREA_M2 if world1 and n_poles is not None else None
         ),
         "phi_law": sc.phi_law.kind.value,
+        "fault": "none" if not sc.faults.start_times() else "custom",
         "seeds": sc.seed,
     }
     effective.update(point)
@@ -465,25 +605,36 @@ def build_tasks(spec: SweepSpec) -> list[FlightTask]:
             scenario field) of the first refused value, or two points that would fly
             the same configuration.
     """
+    if spec.parts:
+        tasks_all: list[FlightTask] = []
+        keys: set[str] = set()
+        for i, part in enumerate(spec.parts):
+            for task in build_tasks(part):
+                if task.key in keys:
+                    raise ConfigError(f"sweep.parts[{i}]: flies a flight of an earlier part again")
+                keys.add(task.key)
+                tasks_all.append(task)
+        return tasks_all
     try:
-        base = load_scenario(spec.base_ref, **spec.overrides)
+        base = load_inputs(spec.base_ref, root=spec.root, **spec.overrides).scenario
     except ConfigError as err:
         raise ConfigError(f"sweep.base/overrides: {err}") from None
     _check_axis_applies(spec, base)
     tasks: list[FlightTask] = []
     seen: dict[str, dict[str, Any]] = {}
     for point in _points(spec):
-        overrides = _merge(spec.overrides, _axis_overrides(point, base), base)
+        overrides = _merge(spec.overrides, _axis_overrides(point, base, spec.fault_presets), base)
         try:
-            scenario = load_scenario(spec.base_ref, **overrides)
+            inputs = load_inputs(spec.base_ref, root=spec.root, **overrides)
         except ConfigError as err:
             raise ConfigError(f"sweep.axes: flight ({_describe(point)}): {err}") from None
-        key = flight_key(scenario)
+        key = flight_key(inputs)
         if key in seen:
             raise ConfigError(
                 f"sweep.axes: flights ({_describe(seen[key])}) and ({_describe(point)}) "
                 "have the same configuration"
             )
         seen[key] = point
-        tasks.append(FlightTask(key, spec.base_ref, overrides, _labels(spec, point, scenario)))
+        labels = _labels(spec, point, inputs.scenario)
+        tasks.append(FlightTask(key, spec.base_ref, overrides, labels, inputs))
     return tasks

@@ -9,9 +9,15 @@ Storage (``OUT`` the output folder):
   ``os.replace``). Hidden files (``.``-prefixed) are skipped by ``pyarrow.dataset`` and
   pandas, so the folder always reads as one table (:data:`SCHEMA`, the same for every
   file). ``<key>`` is :func:`~tubefly.experiments.sweeps.keys.flight_key`: the SHA-256
-  of the flight's full scenario configuration and the tubefly version. A rerun skips
-  every flight whose file exists (``retry_failed`` also reruns those recorded with an
-  error), so a sweep killed at any point loses at most the flights that were running.
+  of everything the flight depends on (configuration, file contents, version, sources).
+  A rerun skips every flight whose file exists and reads back as one row of its key
+  (``retry_failed`` also reruns those recorded with an error), so a sweep killed at any
+  point loses at most the flights that were running.
+- ``OUT/corrupt/``: part files that do not read back (truncated, empty, another key, not
+  Parquet) are moved here by the next run, and their flights flown again; reports skip
+  them and say so.
+- ``OUT/.lock``: held (``flock``) by the sweep writing into ``OUT``; a second sweep into
+  the same folder is refused while the first runs (the lock dies with its process).
 """
 
 from __future__ import annotations
@@ -19,12 +25,14 @@ from __future__ import annotations
 import json
 import os
 import socket
-from collections.abc import Callable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
 from tubefly import __version__
@@ -35,10 +43,13 @@ from tubefly.sim.metrics import ESTIMATION_KEYS, TRACKING_KEYS
 __all__ = [
     "MANIFEST_NAME",
     "SCHEMA",
+    "Parts",
     "error_row",
     "flights_dir",
+    "lock_out",
     "read_flights",
     "read_manifest",
+    "scan_parts",
     "summary_columns",
     "write_part",
 ]
@@ -66,12 +77,26 @@ _SUMMARY_TYPES: dict[str, pa.DataType] = {
             "buffer",
             "collision_with",
             "observer_health",
+            "failure_cause",
+            "failure_obstacle",
+            "faults",
+            "alarm_cause",
+            "reaction",
         ),
         pa.string(),
     ),
     "perfect_state": pa.bool_(),
     **dict.fromkeys(
-        ("world_seed", "replans", "emergency_stops", "observer_poses_rejected", "observer_resets"),
+        (
+            "world_seed",
+            "replans",
+            "emergency_stops",
+            "backup_stops",
+            "phi_holds",
+            "observer_poses_rejected",
+            "observer_resets",
+            "alarms",
+        ),
         pa.int64(),
     ),
     **dict.fromkeys(
@@ -89,6 +114,12 @@ _SUMMARY_TYPES: dict[str, pa.DataType] = {
             "goal_distance_final_m",
             "plan_ms_median",
             "plan_ms_p99",
+            "failure_time_s",
+            "fault_time_s",
+            "alarm_time_s",
+            "alarm_latency_s",
+            "alarm_total_s",
+            "mission_delay_s",
         ),
         pa.float64(),
     ),
@@ -113,7 +144,7 @@ SCHEMA = pa.schema(
         pa.field("tubefly_version", pa.string()),
         pa.field("flown_by", pa.string()),
     ],
-    metadata={b"tubefly.sweep.schema": b"1"},
+    metadata={b"tubefly.sweep.schema": b"2"},
 )
 """Schema of every part file: the same columns and types in every row.
 
@@ -126,11 +157,17 @@ column, as a JSON object, or null); ``overrides_json`` (the flight's scenario ov
 """
 
 
-def _coerce(value: Any, typ: pa.DataType) -> tuple[bool, Any]:
+_STRINGIFIED = frozenset({"failure_obstacle"})
+"""String columns that also take integers (written as text): a pole index or ``ground``."""
+
+
+def _coerce(value: Any, typ: pa.DataType, key: str = "") -> tuple[bool, Any]:
     """``value`` as a value of column type ``typ``: ``(fits, value)``."""
     if value is None:
         return True, None
     if pa.types.is_string(typ):
+        if key in _STRINGIFIED and isinstance(value, int) and not isinstance(value, bool):
+            return True, str(value)
         return isinstance(value, str), value
     if pa.types.is_boolean(typ):
         return isinstance(value, bool), value
@@ -158,7 +195,7 @@ def summary_columns(summary: Mapping[str, Any], labels: Mapping[str, Any]) -> di
                 extra[f"summary.{key}"] = value
             continue
         typ = _SUMMARY_TYPES.get(key)
-        fits, coerced = (False, None) if typ is None else _coerce(value, typ)
+        fits, coerced = (False, None) if typ is None else _coerce(value, typ, key)
         if fits:
             row[key] = coerced
         else:
@@ -239,29 +276,141 @@ def _remove_stale_temporaries(folder: Path) -> int:
     return removed
 
 
-def _done_keys(folder: Path, *, retry_failed: bool) -> set[str]:
-    """Keys with a part file (without those recorded with an error if ``retry_failed``)."""
-    keys = {
-        p.name[len(_PART_PREFIX) : -len(_PART_SUFFIX)]
-        for p in folder.glob(f"{_PART_PREFIX}*{_PART_SUFFIX}")
-    }
-    if retry_failed and keys:
-        table = pads.dataset(folder, format="parquet", schema=SCHEMA).to_table(
-            columns=["key", "error"]
-        )
-        failed = {
-            k for k, e in zip(*(table[c].to_pylist() for c in ("key", "error")), strict=True) if e
-        }
-        keys -= failed
+@dataclass
+class Parts:
+    """The part files of a dataset folder, checked (:func:`scan_parts`).
+
+    good: key -> path of each file that reads back as one row of its key (schema
+    columns present and of their types). corrupt: the other part files.
+    """
+
+    good: dict[str, Path] = field(default_factory=dict)
+    corrupt: list[Path] = field(default_factory=list)
+
+
+def _read_part(path: Path) -> pa.Table | None:
+    """The one row of a part file, aligned to :data:`SCHEMA`, or None if it is corrupt.
+
+    Columns the file lacks (an older schema) are null; a column of another type, a
+    row count other than one, or a key other than the file name's is corruption.
+    """
+    key = path.name[len(_PART_PREFIX) : -len(_PART_SUFFIX)]
+    try:
+        table = pq.read_table(path)
+        if table.num_rows != 1 or "key" not in table.column_names:
+            return None
+        if table["key"][0].as_py() != key:
+            return None
+        columns = []
+        for fld in SCHEMA:
+            if fld.name in table.column_names:
+                columns.append(table[fld.name].cast(fld.type))
+            else:
+                columns.append(pa.nulls(1, fld.type))
+        return pa.Table.from_arrays(columns, schema=SCHEMA)
+    except (OSError, ValueError, pa.ArrowException):
+        return None
+
+
+def scan_parts(folder: Path) -> Parts:
+    """Check every ``part-*.parquet`` of ``folder`` (each read whole; see :func:`_read_part`)."""
+    parts = Parts()
+    if not folder.is_dir():
+        return parts
+    for path in sorted(folder.glob(f"{_PART_PREFIX}*{_PART_SUFFIX}")):
+        if _read_part(path) is None:
+            parts.corrupt.append(path)
+        else:
+            parts.good[path.name[len(_PART_PREFIX) : -len(_PART_SUFFIX)]] = path
+    return parts
+
+
+def move_aside(out: Path, paths: Sequence[Path]) -> Path:
+    """Move corrupt part files into ``OUT/corrupt/`` (never overwriting); returns it."""
+    aside = out / "corrupt"
+    aside.mkdir(exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    for path in paths:
+        target = aside / f"{path.name}.{stamp}"
+        n = 1
+        while target.exists():
+            target = aside / f"{path.name}.{stamp}.{n}"
+            n += 1
+        os.replace(path, target)
+    return aside
+
+
+def _done_keys(parts: Parts, *, retry_failed: bool) -> set[str]:
+    """Keys with a good part file (without those recorded with an error if ``retry_failed``)."""
+    keys = set(parts.good)
+    if retry_failed:
+        keys -= error_keys(parts)
     return keys
 
 
+def error_keys(parts: Parts, among: set[str] | None = None) -> set[str]:
+    """Keys (of ``among``, default all) whose good part file records an error."""
+    out = set()
+    for key, path in parts.good.items():
+        if among is not None and key not in among:
+            continue
+        row = _read_part(path)
+        if row is not None and row["error"][0].as_py() is not None:
+            out.add(key)
+    return out
+
+
 def read_flights(out: str | Path) -> pa.Table:
-    """Every row of ``OUT/flights`` as one table (:data:`SCHEMA`)."""
+    """Every readable row of ``OUT/flights`` as one table (:data:`SCHEMA`).
+
+    Corrupt part files are skipped; ``table.schema.metadata[b"tubefly.corrupt"]`` holds
+    how many.
+    """
     folder = flights_dir(out)
     if not folder.is_dir():
         raise ConfigError(f"sweep: {folder} does not exist (no sweep was run into {out})")
-    return pads.dataset(folder, format="parquet", schema=SCHEMA).to_table()
+    tables, corrupt = [], 0
+    for path in sorted(folder.glob(f"{_PART_PREFIX}*{_PART_SUFFIX}")):
+        row = _read_part(path)
+        if row is None:
+            corrupt += 1
+        else:
+            tables.append(row)
+    table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+    meta = dict(SCHEMA.metadata or {})
+    meta[b"tubefly.corrupt"] = str(corrupt).encode()
+    return table.replace_schema_metadata(meta)
+
+
+@contextmanager
+def lock_out(out: Path) -> Iterator[None]:
+    """Hold ``OUT/.lock`` (exclusive ``flock``) for the block, or refuse at once.
+
+    Raises:
+        OutInUseError: another live process holds it (its ``host:pid`` in the message).
+    """
+    import fcntl
+
+    path = out / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+            raise OutInUseError(
+                f"--out: {out} is in use by another sweep ({holder}); wait for it to end "
+                "or choose another folder"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{socket.gethostname()}:{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+class OutInUseError(RuntimeError):
+    """The output folder is locked by another sweep."""
 
 
 def read_manifest(out: str | Path) -> dict[str, Any] | None:
@@ -270,9 +419,34 @@ def read_manifest(out: str | Path) -> dict[str, Any] | None:
     if not path.exists():
         return None
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"sweep: cannot read {path} ({err})") from None
+    except (json.JSONDecodeError, RecursionError) as err:
         raise ConfigError(f"sweep: {path} is not valid JSON ({err})") from None
+    _check_manifest(data, path)
+    return data
+
+
+def _check_manifest(data: Any, path: Path) -> None:
+    """Refuse a ``sweep.json`` that is not a manifest :func:`_write_manifest` wrote."""
+
+    def bad(what: str) -> ConfigError:
+        return ConfigError(f"sweep: {path} is not a sweep manifest ({what})")
+
+    if not isinstance(data, dict):
+        raise bad(f"a {type(data).__name__}, not a table")
+    for key, typ in (("name", str), ("base", str), ("axes", list), ("tasks", list)):
+        if not isinstance(data.get(key), typ):
+            raise bad(f"{key!r} missing or not a {typ.__name__}")
+    if not isinstance(data.get("n_flights"), int) or isinstance(data.get("n_flights"), bool):
+        raise bad("'n_flights' missing or not an integer")
+    if not all(isinstance(a, str) for a in data["axes"]):
+        raise bad("'axes' must be names")
+    if not all(isinstance(t, dict) and isinstance(t.get("key"), str) for t in data["tasks"]):
+        raise bad("every task needs a 'key'")
+    if not isinstance(data.get("axis_values", {}), dict):
+        raise bad("'axis_values' must be a table")
 
 
 def _write_manifest(out: Path, spec: SweepSpec, tasks: Sequence[FlightTask]) -> None:
