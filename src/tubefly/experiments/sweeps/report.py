@@ -36,6 +36,7 @@ from typing import Any
 
 from tubefly.errors import ConfigError
 from tubefly.experiments.sweeps.store import read_flights, read_manifest
+from tubefly.stats import is_success, wilson_interval
 
 __all__ = [
     "CellStats",
@@ -59,38 +60,6 @@ _AXIS_LABELS = {
     "density_per_100m2": "pole density (poles per 100 m$^2$)",
     "n_poles": "poles in world 1's forest (1200 m$^2$)",
 }
-
-
-def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n.
-
-    With p = k/n and z the standard normal quantile of (1 + confidence)/2::
-
-        centre = (p + z^2 / (2n)) / (1 + z^2 / n)
-        half   = z / (1 + z^2 / n) * sqrt(p (1 - p) / n + z^2 / (4 n^2))
-
-    (E. B. Wilson, JASA 22, 1927). Returns ``(nan, nan)`` for n = 0.
-    """
-    if n < 0 or not 0 <= k <= max(n, 0):
-        raise ValueError(f"wilson_interval: need 0 <= k <= n (got k={k}, n={n})")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"wilson_interval: confidence must be in (0, 1) (got {confidence})")
-    if n == 0:
-        return math.nan, math.nan
-    z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2.0)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2.0 * n)) / denom
-    half = z / denom * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def is_success(row: Mapping[str, Any]) -> bool:
-    """Whether a flight succeeded: GOAL_REACHED, or COMPLETED for a flight without world."""
-    status = row.get("status")
-    if status == "GOAL_REACHED":
-        return True
-    return status == "COMPLETED" and row.get("mission") != "world"
 
 
 def _median(values: Iterable[Any]) -> float | None:
