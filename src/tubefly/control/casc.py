@@ -108,8 +108,9 @@ class CascGains:
     K / bandwidth_max, so the loop inside the layer (pole K/Phi) stays below the attitude
     loop's 15 rad/s: 10, 10, 8 (measured on world 1: with K/Phi at 24 rad/s the vehicle
     lost attitude control; at 14 rad/s it did in aggressive stops with low collective
-    thrust, where the mixer saturates; 10 horizontally and 8 vertically held the layer in
-    16 of 16 flights, paper and ``harsh`` mismatch). Phi grows at once when K asks (safe:
+    thrust, where the mixer saturates; with 10 horizontally and 8 vertically the layer
+    held in 68 of 80 world-1 flights and 80 of 80 on ``track``, paper and ``harsh``
+    mismatch: docs/adaptation_laws.md, sec. 11). Phi grows at once when K asks (safe:
     |s| <= Phi stays true) and shrinks back at ``phi_rate_max``; the tube (``bound_m``)
     follows, so the planner's buffer does. The budget's K is held at its recent peak and
     falls at most bandwidth_max * phi_rate_max, so that K/Phi stays at the limit instead

@@ -512,7 +512,7 @@ class FlightController:
         # rotor commands under the estimated map k_hat (the thrust-gain estimate)
         u = mix(thrust, moment, self._alloc_inv, k_hat, self._u_max)
         if self._note_applied is not None:  # the prediction error uses what was applied
-            self._note_applied(float(np.mean(u)))
+            self._note_applied(0.25 * float(u[0] + u[1] + u[2] + u[3]))
         self.last_attitude_sliding = s_att
         self.last_quat_desired = q_d
         self.last_omega_desired = w_d
