@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 
@@ -42,3 +42,29 @@ def is_success(row: Mapping[str, Any]) -> bool:
     if status == "GOAL_REACHED":
         return True
     return status == "COMPLETED" and row.get("mission") != "world"
+
+
+def _order_key(value: Any, order: Sequence[Any] | None) -> tuple[int, Any]:
+    """Sort key of a cell value: its place in ``order`` if listed, else after, by text."""
+    if order is not None and value in order:
+        return (0, order.index(value))
+    return (1, str(value))
+
+
+def group_cells(
+    rows: Iterable[Mapping[str, Any]],
+    axes: Sequence[str],
+    order: Mapping[str, Sequence[Any]] | None = None,
+) -> list[tuple[tuple[Any, ...], list[Mapping[str, Any]]]]:
+    """Rows grouped by their values on ``axes``: ``[(cell values, rows)]``, sorted.
+
+    Cells are sorted by ``order`` (per axis, the order of its values), then by text.
+    """
+    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row.get(a) for a in axes), []).append(row)
+    order = order or {}
+    keys = sorted(
+        groups, key=lambda k: [_order_key(v, order.get(a)) for a, v in zip(axes, k, strict=True)]
+    )
+    return [(k, groups[k]) for k in keys]

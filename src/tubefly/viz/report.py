@@ -31,7 +31,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tubefly.stats import is_success, wilson_interval
+from tubefly.stats import group_cells, is_success, wilson_interval
 
 if TYPE_CHECKING:
     from tubefly.sim.log import FlightLog
@@ -304,12 +304,6 @@ def _median(values: Iterable[Any]) -> float | None:
     return statistics.median(finite) if finite else None
 
 
-def _order_key(value: Any, order: Sequence[Any] | None) -> tuple[int, Any]:
-    if order is not None and value in order:
-        return (0, order.index(value))
-    return (1, str(value))
-
-
 def sweep_cells(
     flights: TableRows,
     axes: Sequence[str],
@@ -321,16 +315,9 @@ def sweep_cells(
     A row with a non-None ``error`` did not fly: it goes to ``errored``. Cells are sorted
     by ``order`` (per axis, the order of its values), then by text.
     """
-    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
-    for row in flights:
-        groups.setdefault(tuple(row.get(a) for a in axes), []).append(row)
-    order = order or {}
-    keys = sorted(
-        groups, key=lambda k: [_order_key(v, order.get(a)) for a, v in zip(axes, k, strict=True)]
-    )
     out = []
-    for key in keys:
-        rows = groups[key]
+    for key, cell_rows in group_cells(flights, axes, order):
+        rows = cell_rows
         flown = [r for r in rows if r.get("error") is None]
         errored = [r for r in rows if r.get("error") is not None]
         out.append((dict(zip(axes, key, strict=True)), flown, errored))

@@ -36,7 +36,7 @@ from typing import Any
 
 from tubefly.errors import ConfigError
 from tubefly.experiments.sweeps.store import read_flights, read_manifest
-from tubefly.stats import is_success, wilson_interval
+from tubefly.stats import group_cells, is_success, wilson_interval
 
 __all__ = [
     "CellStats",
@@ -107,12 +107,6 @@ class CellStats:
         return wilson_interval(self.collisions, self.n)
 
 
-def _order_key(value: Any, order: Sequence[Any] | None) -> tuple[int, Any]:
-    if order is not None and value in order:
-        return (0, order.index(value))
-    return (1, str(value))
-
-
 def cell_stats(
     rows: Sequence[Mapping[str, Any]],
     axes: Sequence[str],
@@ -125,21 +119,14 @@ def cell_stats(
         axes: the columns that define a cell (the seed excluded).
         order: per axis, the order of its values (the spec's); cells are sorted by it.
     """
-    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row.get(a) for a in axes), []).append(row)
-    order = order or {}
-    keys = sorted(
-        groups, key=lambda k: [_order_key(v, order.get(a)) for a, v in zip(axes, k, strict=True)]
-    )
     out = []
-    for key in keys:
-        flown = [r for r in groups[key] if r.get("error") is None]
+    for key, cell_rows in group_cells(rows, axes, order):
+        flown = [r for r in cell_rows if r.get("error") is None]
         out.append(
             CellStats(
                 cell=dict(zip(axes, key, strict=True)),
                 n=len(flown),
-                errors=len(groups[key]) - len(flown),
+                errors=len(cell_rows) - len(flown),
                 successes=sum(is_success(r) for r in flown),
                 collisions=sum(r.get("status") == "COLLISION" for r in flown),
                 median_peak_xy_error_m=_median(r.get("peak_xy_error_m") for r in flown),
@@ -203,15 +190,7 @@ def _groups(
     order: Mapping[str, Sequence[Any]] | None,
 ) -> list[tuple[tuple[Any, ...], list[Mapping[str, Any]]]]:
     """The flown rows (no error) grouped by cell, cells in the spec's order."""
-    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
-    for row in rows:
-        if row.get("error") is None:
-            groups.setdefault(tuple(row.get(a) for a in axes), []).append(row)
-    order = order or {}
-    keys = sorted(
-        groups, key=lambda k: [_order_key(v, order.get(a)) for a, v in zip(axes, k, strict=True)]
-    )
-    return [(k, groups[k]) for k in keys]
+    return group_cells([r for r in rows if r.get("error") is None], axes, order)
 
 
 def _counts(values: Iterable[Any]) -> str:
