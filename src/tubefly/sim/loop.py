@@ -19,10 +19,10 @@ The flight ends with an :class:`ExitStatus` that reads as its reason, and return
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -37,7 +37,7 @@ from tubefly.errors import ConfigError
 from tubefly.estimation.base import Estimator, PerfectState
 from tubefly.estimation.observer import ErrorStateObserver, ObserverHealth
 from tubefly.params import NominalVehicle, VehicleParams
-from tubefly.planning.config import PlannerStatus, PlanReport
+from tubefly.planning.config import PlannerCounters, PlannerStatus, PlanReport
 from tubefly.planning.map import DepthView
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import BufferMode, collision_buffer, make_phi_law
@@ -64,7 +64,7 @@ from tubefly.sim.metrics import (
 )
 from tubefly.sim.mission import ReferenceSource, make_reference_source
 from tubefly.sim.scenario import MissionKind, Scenario
-from tubefly.types import Command, State
+from tubefly.types import Command, Reference, State
 from tubefly.world.collision import Hit, check_collision_nb
 from tubefly.world.forest import World, resolve_world
 
@@ -398,8 +398,46 @@ class Perception:
             self.events.append(MapEvent(t, pl.memory.points()))
 
 
+class Planner(Protocol):
+    """What the loop and :class:`Perception` ask of a world flight's planner.
+
+    :class:`~tubefly.planning.rtip.RtipPlanner` is the one flown; another (a learning
+    agent's stand-in, :mod:`tubefly.envs`) implements these. A ``memory`` with
+    ``distance(points, max_m)`` is used for the failure causes when there is one;
+    recordings (``record_every``) need R-TIP's own queries.
+    """
+
+    record_checks: bool
+
+    def reference(self, t_s: float) -> Reference:
+        """Flat outputs at ``t_s`` (s), continuous (:class:`ReferenceSource`)."""
+
+    def on_cloud(
+        self,
+        t_s: float,
+        points_world: np.ndarray,
+        est: State,
+        buffer_m: float,
+        *,
+        view: DepthView | None = None,
+    ) -> PlanReport:
+        """One cycle on a depth frame's cloud ((n, 3) m, W) with the buffer (m)."""
+
+    def plan_clear(self, t_s: float, buffer_m: float) -> bool:
+        """Whether the committed plan keeps ``buffer_m`` (m) from ``t_s`` on."""
+
+    @property
+    def counters(self) -> PlannerCounters:
+        """Event counts (the summary's replans and stops)."""
+
+
 class Flight:
-    """All subsystems of one flight, wired; :meth:`run` flies it once."""
+    """All subsystems of one flight, wired; :meth:`run` flies it once.
+
+    ``controller`` and ``planner`` replace the scenario's flight controller and R-TIP
+    (a learning agent's stand-ins, :mod:`tubefly.envs`); everything else is the
+    scenario's. :meth:`start`, :meth:`advance` and :meth:`finish` fly it in steps.
+    """
 
     def __init__(
         self,
@@ -408,6 +446,8 @@ class Flight:
         record_every: int = 0,
         truth: VehicleParams | None = None,
         world: World | None = None,
+        controller: FlightController | None = None,
+        planner: Planner | None = None,
     ) -> None:
         self.scenario = scenario
         rates = scenario.rates
@@ -458,20 +498,29 @@ class Flight:
                 imu_rate_hz=rates.imu_hz,
                 pose_latency_s=self.nominal.pose_sensor.latency_s,
             )
-        self.controller = make_flight_controller(
-            scenario.controller.kind, self.nominal, idle_until_motion=True
-        )
+        if controller is None:
+            controller = make_flight_controller(
+                scenario.controller.kind, self.nominal, idle_until_motion=True
+            )
+        self.controller = controller
         self.reference: ReferenceSource
         self.perception: Perception | None = None
+        if planner is not None and scenario.mission.kind is not MissionKind.WORLD:
+            raise ConfigError(
+                f"planner: replaces R-TIP in world missions only (mission.kind is "
+                f"{scenario.mission.kind.value!r})"
+            )
         if scenario.mission.kind is MissionKind.WORLD:
             assert self.world is not None  # the scenario validator guarantees it
-            self.planner = RtipPlanner(
-                scenario.planner,
-                start_position=start,
-                goal=np.array(self.world.goal, dtype=float),
-                start_yaw=scenario.initial.yaw_rad,
-                fence=(self.world.bounds_min, self.world.bounds_max),
-            )
+            if planner is None:
+                planner = RtipPlanner(
+                    scenario.planner,
+                    start_position=start,
+                    goal=np.array(self.world.goal, dtype=float),
+                    start_yaw=scenario.initial.yaw_rad,
+                    fence=(self.world.bounds_min, self.world.bounds_max),
+                )
+            self.planner = planner
             self.reference = self.planner
             self.perception = Perception(
                 scenario, self.world, self.nominal, self.controller, self.planner
@@ -505,6 +554,7 @@ class Flight:
     def _failure(self, status: str, log: FlightLog) -> dict[str, Any]:
         """Failure cause of a world flight (:mod:`tubefly.sim.failure`), from truth."""
         p = self.perception
+        memory = None if p is None else getattr(self.planner, "memory", None)
         goal = None if self.world is None else np.asarray(self.world.goal, dtype=float)
         return failure_cause(
             status,
@@ -515,7 +565,7 @@ class Flight:
             collision=self.collision,
             goal=goal if self.scenario.mission.kind is MissionKind.WORLD else None,
             goal_radius_m=self.scenario.planner.goal_radius_m,
-            map_distance=None if p is None else (lambda q: self.planner.memory.distance(q, 5.0)),
+            map_distance=None if memory is None else (lambda q: memory.distance(q, 5.0)),
         )
 
     def _mission_failure(self, status: ExitStatus, t: float) -> dict[str, Any]:
@@ -626,7 +676,76 @@ class Flight:
 
         ``should_stop``: asked once per simulated second; True ends the flight with
         :class:`FlightAbortedError` (its result is not wanted, e.g. its sweep is gone).
+        The composition of :meth:`start`, :meth:`advance` to the end and :meth:`finish`.
         """
+        self.start(should_stop)
+        self.advance()
+        return self.finish()
+
+    def start(self, should_stop: Callable[[], bool] | None = None) -> None:
+        """Make the flight ready to :meth:`advance` from tick 0 (nothing runs yet).
+
+        ``should_stop``: as for :meth:`run`.
+        """
+        self._pause_tick = -1
+        self.tick = -1
+        self.estimate: State | None = None
+        self._ended: tuple[ExitStatus, str, float, float] | None = None
+        self._ticks = self._fly(should_stop)
+
+    @property
+    def ended(self) -> bool:
+        """Whether the flight has ended (its status is known; :meth:`finish` may follow)."""
+        return self._ended is not None
+
+    def advance(self, until_tick: int | None = None) -> bool:
+        """Fly up to the sense phase of tick ``until_tick``; True while the flight goes on.
+
+        The flight then stands at that control tick with the sensors read, the estimate
+        made (:attr:`estimate`) and the depth frame of that tick perceived, before the
+        reference and the flight controller run: whatever the caller changes now (the
+        reference source, the position loop's input) acts from this tick on. None: fly
+        to the end. ``until_tick`` must be a control tick (a multiple of the control
+        period in ticks) after the current one. False: the flight ended first.
+        """
+        if self._ended is not None:
+            return False
+        ctrl_every = self.scenario.rates.ticks("control_hz")
+        if until_tick is None:
+            until_tick = -1
+        elif until_tick <= self.tick or until_tick % ctrl_every:
+            raise ValueError(
+                f"until_tick: {until_tick} must be a control tick (a multiple of "
+                f"{ctrl_every}) after the current tick {self.tick}"
+            )
+        self._pause_tick = int(until_tick)
+        try:
+            next(self._ticks)
+        except StopIteration as stop:
+            self._ended = stop.value
+            return False
+        return True
+
+    def finish(self) -> FlightResult:
+        """The flight's result, once it has ended (:meth:`advance` returned False)."""
+        if self._ended is None:
+            raise RuntimeError("Flight.finish: the flight has not ended (advance it to the end)")
+        status, reason, t, wall = self._ended
+        if status is ExitStatus.COMPLETED and self.monitor.stopped:
+            status = ExitStatus.STOPPED
+            reason = (
+                f"held stopped by the fault monitor at the end ({self.monitor.cause} alarm); "
+                f"mission {self.slowdown.delay_s(t) if self.slowdown else 0.0:.1f} s behind"
+            )
+        summary = self._summary(status, reason, t, wall)
+        log = self.recorder.finish(summary)
+        events = [] if self.perception is None else self.perception.events
+        return FlightResult(status=status, summary=summary, log=log, events=events)
+
+    def _fly(
+        self, should_stop: Callable[[], bool] | None
+    ) -> Generator[None, None, tuple[ExitStatus, str, float, float]]:
+        """The tick loop; yields at the pause tick, returns (status, reason, t, wall s)."""
         sc = self.scenario
         rates = sc.rates
         imu_every, pose_every = rates.ticks("imu_hz"), rates.ticks("pose_hz")
@@ -663,6 +782,7 @@ class Flight:
             status, reason = ExitStatus.TIMEOUT, f"goal not reached in {sc.duration_s:g} s"
         cmd = Command(np.zeros(4), 0.0, np.zeros(3))
         est = ref = None
+        pause = self._pause_tick
         wall0 = time.perf_counter()
         t = 0.0
         for k in range(self.n_ticks + 1):
@@ -684,6 +804,10 @@ class Flight:
                 if perception is not None and k % cam_every == 0:
                     perception.on_frame(t, plant.x, est, self._rng_camera)
                 if k % ctrl_every == 0:
+                    if k == pause:
+                        self.tick, self.estimate = k, est
+                        yield
+                        pause = self._pause_tick
                     ref = self.reference.reference(t)
                     cmd = self.controller.update(t, est, ref)
             except (FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError) as err:
@@ -738,17 +862,8 @@ class Flight:
                 status, reason = ExitStatus.GOAL_REACHED, "within the goal radius"
                 self._log(t, est, ref, cmd, d)
                 break
-        wall = time.perf_counter() - wall0
-        if status is ExitStatus.COMPLETED and self.monitor.stopped:
-            status = ExitStatus.STOPPED
-            reason = (
-                f"held stopped by the fault monitor at the end ({self.monitor.cause} alarm); "
-                f"mission {self.slowdown.delay_s(t) if self.slowdown else 0.0:.1f} s behind"
-            )
-        summary = self._summary(status, reason, t, wall)
-        log = self.recorder.finish(summary)
-        events = [] if self.perception is None else self.perception.events
-        return FlightResult(status=status, summary=summary, log=log, events=events)
+        self.tick = k
+        return status, reason, t, time.perf_counter() - wall0
 
     def _summary(self, status: ExitStatus, reason: str, t: float, wall: float) -> dict[str, Any]:
         log = self.recorder.finish({})
