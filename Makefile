@@ -11,7 +11,7 @@ CHROMIUM := /usr/bin/chromium
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,sweep,viz,rotorpy]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,sweep,viz,rotorpy,gym]'
 	touch $(STAMP)
 
 # Debian's Chromium for the report's browser test (Playwright drives it; never
