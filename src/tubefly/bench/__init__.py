@@ -5,10 +5,13 @@
 - :mod:`~tubefly.bench.observer`, :mod:`~tubefly.bench.perception`,
   :mod:`~tubefly.bench.planner`: the observer, the perception chain and the planner;
 - :mod:`~tubefly.bench.flights`: whole flights (real-time factors);
+- :mod:`~tubefly.bench.envs`: the Gymnasium environments' steps per second (``gym`` extra);
 - :mod:`~tubefly.bench.synthetic`: synthetic planner flights (tests and benchmarks).
 """
 
 from __future__ import annotations
+
+import importlib.util
 
 
 def run_all(repeats: int = 200) -> dict[str, float]:
@@ -26,4 +29,8 @@ def run_all(repeats: int = 200) -> dict[str, float]:
     results.update(bench_perception(repeats))
     results.update(bench_planner(repeats))
     results.update(bench_flights())
+    if importlib.util.find_spec("gymnasium") is not None:  # the gym extra
+        from tubefly.bench.envs import bench_envs
+
+        results.update(bench_envs())
     return results
