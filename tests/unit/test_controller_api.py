@@ -317,8 +317,8 @@ def test_bad_gains_are_refused_with_one_line_naming_the_field(nominal, kind, gai
 
 def test_a_rate_too_slow_for_the_gains_is_refused(nominal) -> None:
     build("casc", nominal, rate_hz=100.0)
-    with pytest.raises(ConfigError, match=r"^rate_hz: 50 Hz is too slow for gains.attitude"):
-        build("casc", nominal, rate_hz=50.0)
+    with pytest.raises(ConfigError, match=r"^rate_hz: 30 Hz is too slow for gains.attitude"):
+        build("casc", nominal, rate_hz=30.0)  # the attitude's 18 rad/s pole needs >= 36 Hz
     with pytest.raises(ConfigError, match=r"^rate_hz"):
         build("casc", nominal, rate_hz=-1.0)
 

@@ -52,23 +52,26 @@ class AttitudeGains:
     Validated (and coerced from lists or one number) by ``make_flight_controller``.
 
     lam: Lambda_a, 1/s; gain: K_a, rad/s^2; phi: Phi_a, rad/s. Small-error closed-loop
-    poles at -lam and -gain/phi: roll and pitch at 15 and 30 rad/s, yaw at 4 and 8 rad/s.
+    poles at -lam and -gain/phi: roll and pitch at 15 and 18 rad/s, yaw at 4 and 8 rad/s.
     The outer loops' poles are slower: CASC at lambda = 3 and K/Phi at most 10 rad/s
     horizontally (``CascGains.bandwidth_max_radps``: Phi grows when the budget's K would
     make it faster), the default PID near 2.2 rad/s (Kp 6, Kd 4.5), the matched PID at 3
-    and 10 rad/s; so the inner loop is 1.5x faster than the fastest outer pole and 5x
-    faster than lambda, while staying below the ESC's 40 rad/s (time constant 25 ms).
-    World-1 flights with CASC's layer at 24 rad/s lost attitude control; at 14 rad/s they
-    did in aggressive stops with low collective thrust (the mixer saturating). Flying the
-    track scenario (old gains, K/Phi = 6.4 rad/s) with roll/pitch poles anywhere from 10/20
-    to 25/50 rad/s changed CASC's peak error by under 1 cm.
+    and 10 rad/s; so the inner loop is 1.8x faster than the fastest outer pole and 5x
+    faster than lambda, while staying well below the ESC's 40 rad/s (time constant
+    25 ms). Measured on world 1 (paper mismatch, both winds): with roll and pitch at
+    15/30 rad/s (gain 150), 30 rad/s so close to the ESC's pole, the loop fell into a
+    limit cycle at about 8 Hz with the mixer saturating (rates near 15 rad/s) in the
+    hard stops of 9 of 100 flights, 8 of which left the tube; with gain 90 (18 rad/s)
+    those 9 flights held it (tube ratio <= 0.55). World-1 flights with CASC's layer at
+    24 rad/s lost attitude control; at 14 rad/s they did in aggressive stops with low
+    collective thrust (the mixer saturating).
     """
 
     lam: np.ndarray = field(
         default_factory=lambda: np.array([15.0, 15.0, 4.0]), metadata={"gt": 0.0}
     )
     gain: np.ndarray = field(
-        default_factory=lambda: np.array([150.0, 150.0, 16.0]), metadata={"gt": 0.0}
+        default_factory=lambda: np.array([90.0, 90.0, 16.0]), metadata={"gt": 0.0}
     )
     phi: np.ndarray = field(default_factory=lambda: np.array([5.0, 5.0, 2.0]), metadata={"gt": 0.0})
 
