@@ -42,8 +42,12 @@ One planning cycle (:meth:`RtipPlanner.on_cloud`, once per depth frame):
    beats it; otherwise the first free feasible candidate (feasible: its backup fits);
    otherwise the least finite cost; otherwise the plan in force goes on (its backup is
    certified: ``blocked`` tells the Phi law to thin the layer). Only when new points
-   fall inside the committed plan's buffer is there an **emergency stop** (R-TIP's,
-   along the path with the most room).
+   fall inside the buffer the committed plan was certified with is there an
+   **emergency stop** (R-TIP's, along the path with the most room); a buffer that grew
+   since (CASC's tube widens with its budget's K as the vehicle accelerates) only makes
+   the search look for a new plan under the larger buffer (measured on world 1, 100
+   flights: the uncertified stops that growth caused fell from 19 to 2, and with them
+   the collision one of them led to).
 9. **yaw** toward the direction of motion, rate-limited (:func:`yaw_segment`); when
    stuck at rest on a stop, turn in place to look for a way out.
 
@@ -265,6 +269,7 @@ class RtipPlanner:
         self._yaws: list[YawSegment] = [YawSegment(0.0, float(start_yaw))]
         self._plan = _Plan(takeoff, takeoff.end_s - takeoff.t0_s, np.zeros(3))
         self._branch_s = math.inf  # when the committed cruise switches to its backup
+        self._cert_buffer_m = math.inf  # the buffer the committed cruise was certified with
         self._adopted_p = start
         self._last_dir: np.ndarray | None = None
         self._nothing_free = False  # the last full search found no free candidate
@@ -612,8 +617,12 @@ class RtipPlanner:
         # range), past the goal too: a goal stop may run beyond it
         length = max(cfg.sensor_range_m - self._observed_margin(buffer_m), 1.0)
         current = self.primitive
-        # a plan is lost only past the map's noise (its certificate used the full buffer)
-        plan_ok = self.plan_clear(t_s, buffer_m - cfg.map_noise_tolerance_m, newest_only=True)
+        # a plan is lost only when new points enter the buffer it was certified with (past
+        # the map's noise): a buffer that grew since (the tube widens with the budget's K
+        # as the vehicle accelerates) makes the search look for a new plan, never an
+        # uncertified stop of a plan whose backup is certified
+        plan_buffer = min(buffer_m, self._cert_buffer_m)
+        plan_ok = self.plan_clear(t_s, plan_buffer - cfg.map_noise_tolerance_m, newest_only=True)
         flown = float(np.linalg.norm(p - self._adopted_p))
         keep_ok = (
             not force
@@ -659,6 +668,7 @@ class RtipPlanner:
             seg = Segments(*(x[k] for x in (cands.t, cands.p, cands.v, cands.a, cands.j)))
             prim = Primitive(float(t_s), seg, "cruise", dirs[k].copy())
             self._adopt_with_backup(t_s, prim, state, search.backup_rel)
+            self._cert_buffer_m = check_buffer
             self._last_dir = dirs[k].copy()
             self.status = PlannerStatus.CRUISE
             return True, search, False
@@ -760,6 +770,7 @@ class RtipPlanner:
         )
         self._plan = _Plan(base, end_rel, np.zeros(3))
         self._branch_s = math.inf
+        self._cert_buffer_m = math.inf  # uncertified: checked with the buffer of the day
         self._adopted_p = state[0].copy()
         if self.status is not PlannerStatus.EMERGENCY_STOP:
             self._counts["emergency_stops"] += 1
