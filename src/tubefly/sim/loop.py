@@ -270,6 +270,10 @@ class Perception:
     needs (:meth:`~tubefly.planning.rtip.RtipPlanner.plan_clear`); it is held otherwise.
     And when no candidate could be committed to, the Phi law is asked for its thinnest
     layer (``squeeze``), so clutter tightens the tube before the vehicle must stop.
+
+    In ``tube`` mode the buffer also holds ``scenario.tube.uncertainty_sigmas`` times the
+    observer's horizontal position uncertainty (``position_uncertainty_m``): the tube
+    bounds the error to the estimate, this the estimate's error to the truth.
     """
 
     def __init__(
@@ -279,6 +283,7 @@ class Perception:
         nominal: NominalVehicle,
         controller: FlightController,
         planner: RtipPlanner,
+        position_uncertainty_m: Callable[[float], float] | None = None,
     ) -> None:
         self.camera = DepthCamera(scenario.camera)
         self.geometry = world.geometry
@@ -298,6 +303,11 @@ class Perception:
                 f"({controller.name} has none; allowed: fixed)"
             )
         self.radius_m = nominal.radius_m
+        # the observer's n-sigma horizontal position uncertainty (m), added to a tube
+        # buffer: CASC's tube bounds the error to the estimate, this covers estimate-truth
+        self._uncertainty = position_uncertainty_m
+        self._sigmas = scenario.tube.uncertainty_sigmas
+        self.uncertainty_m = 0.0
         fixed = scenario.tube.fixed_buffer_m
         if fixed is None:  # the buffer of CASC's default tube, at the law's first Phi
             fixed = collision_buffer(
@@ -341,7 +351,7 @@ class Perception:
         if bound is not None:
             assert self._lam is not None
             if phi > self.phi_applied + 1e-12:
-                wide = collision_buffer(
+                wide = self.uncertainty_m + collision_buffer(
                     self.buffer_mode, self.radius_m, np.maximum(bound, phi / self._lam)
                 )
                 if not self.planner.plan_clear(t, wide):
@@ -361,6 +371,9 @@ class Perception:
             bound if bound is not None else 0.0,
             self.fixed_buffer_m,
         )
+        if self.buffer_mode is BufferMode.TUBE and self._uncertainty is not None:
+            self.uncertainty_m = self._uncertainty(self._sigmas)
+            self.buffer_m += self.uncertainty_m
         R_wc, _ = self.camera.optical_pose(est.position, est.quat)
         view = DepthView(
             stamp_s=t,
@@ -522,8 +535,14 @@ class Flight:
                 )
             self.planner = planner
             self.reference = self.planner
+            observer = self.estimator if isinstance(self.estimator, ErrorStateObserver) else None
             self.perception = Perception(
-                scenario, self.world, self.nominal, self.controller, self.planner
+                scenario,
+                self.world,
+                self.nominal,
+                self.controller,
+                self.planner,
+                None if observer is None else observer.position_uncertainty_xy_m,
             )
             self.perception.record_every = int(record_every)
             self.planner.record_checks = record_every > 0

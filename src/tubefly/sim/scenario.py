@@ -197,8 +197,9 @@ class TubeConfig(StrictModel):
     """Mode ``tube``: the buffer also covers this many standard deviations of the
     observer's horizontal position estimate
     (``ErrorStateObserver.position_uncertainty_xy_m``), so the tube, which CASC
-    guarantees on the estimate, holds for the truth too (0: the tube alone). Not yet
-    applied by :class:`~tubefly.sim.loop.Perception` (docs/adaptation_laws.md, sec. 9)."""
+    guarantees on the estimate, holds for the truth too (0: the tube alone); applied
+    by :class:`~tubefly.sim.loop.Perception` at every depth frame (docs/adaptation_laws.md,
+    sec. 9)."""
 
 
 class Bounds(StrictModel):
