@@ -8,12 +8,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from tubefly.planning.config import PlannerConfig
 from tubefly.planning.primitives import (
     Segments,
     positions_at,
     positions_speeds_at,
+    velocity_change_flat,
     velocity_change_segments,
 )
 from tubefly.rotation import wrap_angle
@@ -24,18 +26,46 @@ def sample_directions(yaw_rad: float, config: PlannerConfig) -> np.ndarray:
 
     RTIP.md: ``d = [cos(theta) cos(phi), sin(theta) cos(phi), sin(phi)]`` with theta on a
     linspace over +-hfov/2 and phi over +-vfov/2, rotated into the world by the heading
-    ``yaw_rad`` (rad) of the camera (level frame; see the module docstring).
+    ``yaw_rad`` (rad) of the camera (level frame; see the module docstring). Rows run
+    over phi fastest.
     """
-    th = np.linspace(-0.5, 0.5, config.n_azimuth) * math.radians(config.hfov_deg)
-    ph = np.linspace(-0.5, 0.5, config.n_elevation) * math.radians(config.vfov_deg)
-    if config.n_azimuth == 1:
-        th = np.zeros(1)
-    if config.n_elevation == 1:
-        ph = np.zeros(1)
-    TH, PH = np.meshgrid(th + yaw_rad, ph, indexing="ij")
-    return np.stack(
-        [np.cos(TH) * np.cos(PH), np.sin(TH) * np.cos(PH), np.sin(PH)], axis=-1
-    ).reshape(-1, 3)
+    th, cos_ph, sin_ph = _direction_grid(config)
+    az = th + yaw_rad
+    return _directions(np.cos(az), np.sin(az), cos_ph, sin_ph)
+
+
+_GRIDS: dict[int, tuple[PlannerConfig, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+
+def _direction_grid(config: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(theta, cos phi, sin phi)`` of :func:`sample_directions`, once per config."""
+    hit = _GRIDS.get(id(config))
+    if hit is None or hit[0] is not config:
+        th = np.linspace(-0.5, 0.5, config.n_azimuth) * math.radians(config.hfov_deg)
+        ph = np.linspace(-0.5, 0.5, config.n_elevation) * math.radians(config.vfov_deg)
+        if config.n_azimuth == 1:
+            th = np.zeros(1)
+        if config.n_elevation == 1:
+            ph = np.zeros(1)
+        if len(_GRIDS) > 64:
+            _GRIDS.clear()
+        hit = _GRIDS[id(config)] = (config, (th, np.cos(ph), np.sin(ph)))
+    return hit[1]
+
+
+@njit(cache=True)
+def _directions(
+    cos_th: np.ndarray, sin_th: np.ndarray, cos_ph: np.ndarray, sin_ph: np.ndarray
+) -> np.ndarray:
+    """The unit directions from the cosines and sines of their angles, (n_th * n_ph, 3)."""
+    n_th, n_ph = cos_th.shape[0], cos_ph.shape[0]
+    out = np.empty((n_th * n_ph, 3))
+    for i in range(n_th):
+        for k in range(n_ph):
+            out[i * n_ph + k, 0] = cos_th[i] * cos_ph[k]
+            out[i * n_ph + k, 1] = sin_th[i] * cos_ph[k]
+            out[i * n_ph + k, 2] = sin_ph[k]
+    return out
 
 
 def goal_in_view(goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig) -> bool:
@@ -68,13 +98,16 @@ def direction_costs(
     """
     g = np.asarray(goal_dir, dtype=float)
     gxy = g[:2] / max(float(np.hypot(g[0], g[1])), 1e-12)
-    dxy = dirs[:, :2] / np.maximum(np.hypot(dirs[:, 0], dirs[:, 1]), 1e-12)[:, None]
-    horiz = np.arccos(np.clip(dxy @ gxy, -1.0, 1.0))
-    el_d = np.arctan2(dirs[:, 2], np.hypot(dirs[:, 0], dirs[:, 1]))
+    hxy = np.hypot(dirs[:, 0], dirs[:, 1])
+    dxy = dirs[:, :2] / np.maximum(hxy, 1e-12)[:, None]
+    # np.clip(x, -1, 1) as max then min (the same values, a tenth of the call's cost)
+    horiz = np.arccos(np.minimum(np.maximum(dxy @ gxy, -1.0), 1.0))
+    el_d = np.arctan2(dirs[:, 2], hxy)
     el_g = math.atan2(g[2], math.hypot(g[0], g[1]))
     cost = horiz**2 + (config.vertical_weight * (el_d - el_g)) ** 2
     if last_dir is not None:
-        last = np.arccos(np.clip(dirs @ np.asarray(last_dir, dtype=float), -1.0, 1.0))
+        dots = dirs @ np.asarray(last_dir, dtype=float)
+        last = np.arccos(np.minimum(np.maximum(dots, -1.0), 1.0))
         cost = cost + config.last_weight * last**2
     return cost
 
@@ -89,9 +122,18 @@ def build_candidates(
     reference ``(p, v, a)`` as a (>= 3, 3) array (m, m/s, m/s^2, W); times are relative
     to the cycle. ``speed_mps`` replaces ``v_max`` (the goal approach, :func:`approach_speed`).
     """
-    p0, v0, a0 = state[0], state[1], state[2]
     speed = config.v_max_mps if speed_mps is None else float(speed_mps)
-    return velocity_change_segments(p0, v0, a0, speed * dirs, limits=config.limits)
+    vf = speed * dirs
+    if state.shape[1:] != (3,) or vf.shape[1:] != (3,) or not state.flags.c_contiguous:
+        return velocity_change_segments(state[0], state[1], state[2], vf, limits=config.limits)
+    # the start state (3,) against n terminal velocities: the compiled kernel directly
+    n = vf.shape[0]
+    out = velocity_change_flat(
+        state[0], state[1], state[2], np.ascontiguousarray(vf).reshape(-1), 3 * n,
+        config.j_max_mps3, config.a_max_mps2, config.j_soft_mps3,
+        config.soft_dv_fraction * config.v_max_mps,
+    )  # fmt: skip
+    return Segments(*(x.reshape(n, 3, 4) for x in out))
 
 
 def approach_speed(goal_distance_m: float, config: PlannerConfig) -> float:

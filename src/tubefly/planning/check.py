@@ -3,6 +3,14 @@
 Batched sphere tracing (:func:`check_primitives`), the cut at unobserved space and at
 the geofence (the altitude band among its walls), and the certified backup of each
 primitive; RTIP.md ("Collision check against the point cloud").
+
+Speed: the whole check of a batch is compiled, in the kernels below (the fine grid,
+the samples, the observed-space and fence cuts, the query rounds, the backups). With the
+persistent map (and its newest cloud alone) the distances are compiled too
+(:mod:`tubefly.planning.pointgrid`), so a check is one call; with R-TIP's four-cloud
+memory the rounds' k-d tree queries run in Python between compiled rounds. Every kernel
+repeats the operations of the array code it replaced, in the same order, so the results
+are the same bits (``tests/unit/test_planner_kernels.py`` holds that code and checks it).
 """
 
 from __future__ import annotations
@@ -13,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from tubefly.planning.candidates import segment_positions_speeds
 from tubefly.planning.config import PlannerConfig
-from tubefly.planning.map import PlannerMap
+from tubefly.planning.map import PlannerMap, seen_point
 from tubefly.planning.memory import CloudMemory
-from tubefly.planning.primitives import AxisLimits, Segments, velocity_change_segments
+from tubefly.planning.pointgrid import capped_distance, nearest_sq
+from tubefly.planning.primitives import Segments, positions_speeds_at, stop_distance_nb
 
 
 @dataclass(frozen=True)
@@ -187,6 +195,367 @@ def _trace_round(
     return n_pieces, m
 
 
+# ------------------------------------------------------------------ compiled pieces
+@njit(cache=True)
+def _prepare(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    tau0: np.ndarray,
+    length: float,
+    h: float,
+    finest: float,
+    max_grid: int,
+) -> tuple:
+    """Steps 1-2 of :func:`check_primitives`: the fine grid and the level-0 samples.
+
+    Returns ``(fine (n, M, 4), tf (n, M), sf (n, M), bf (n, M), sel (n, N), n_s (n,))``:
+    positions and speed, times, travelled distance (chords) and the bound of the path
+    length on the grid; the samples' fine indices and counts.
+    """
+    n, _, n_seg = t.shape
+    vb = np.empty(n)
+    ab = np.empty(n)
+    horizon = np.empty(n)
+    m_f = np.empty(n, dtype=np.int64)
+    for c in range(n):
+        sv = 0.0
+        sa = 0.0
+        se = 0.0
+        t_last = -np.inf
+        for i in range(3):
+            # the speed bound of the axis: segment starts and interior extremes
+            vmax = 0.0
+            amax = 0.0
+            for k in range(n_seg):
+                vmax = max(vmax, abs(v[c, i, k]))
+                amax = max(amax, abs(a[c, i, k]))
+            interior = 0.0
+            for k in range(n_seg - 1):
+                jj = j[c, i, k]
+                tau = -a[c, i, k] / (1.0 if jj == 0.0 else jj)
+                if jj != 0.0 and tau > 0.0 and tau < t[c, i, k + 1] - t[c, i, k]:
+                    interior = max(interior, abs(v[c, i, k] + 0.5 * a[c, i, k] * tau))
+            sb = max(vmax, interior)
+            sv += sb * sb
+            sa += amax * amax
+            se += v[c, i, n_seg - 1] * v[c, i, n_seg - 1]
+            t_last = max(t_last, t[c, i, n_seg - 1])
+        vb[c] = math.sqrt(sv)
+        ab[c] = math.sqrt(sa)
+        v_end = math.sqrt(se)
+        # a time that surely covers length: the phases left, then the coast at |v_f|
+        hz = max(t_last - tau0[c], 0.0) + length / max(v_end, 1e-9)
+        horizon[c] = hz if (vb[c] > 1e-9 and v_end > 1e-9) else 0.0
+        m_f[c] = min(max(np.int64(math.ceil(horizon[c] * vb[c] / finest)) + 1, 2), max_grid)
+    M = m_f.max()
+    dt = np.empty(n)
+    tf = np.empty((n, M))
+    for c in range(n):
+        dt[c] = horizon[c] / (m_f[c] - 1)
+        for g in range(M):
+            tf[c, g] = tau0[c] + float(min(g, m_f[c] - 1)) * dt[c]
+    cand = np.empty(n * M, dtype=np.int64)
+    for c in range(n):
+        cand[c * M : (c + 1) * M] = c
+    fine = positions_speeds_at(t, p, v, a, j, cand, tf.reshape(-1)).reshape(n, M, 4)
+    sf = np.zeros((n, M))
+    bf = np.zeros((n, M))
+    for c in range(n):
+        for g in range(1, M):
+            dx = fine[c, g, 0] - fine[c, g - 1, 0]
+            dy = fine[c, g, 1] - fine[c, g - 1, 1]
+            dz = fine[c, g, 2] - fine[c, g - 1, 2]
+            sf[c, g] = sf[c, g - 1] + math.sqrt(dx * dx + dy * dy + dz * dz)
+            w = 1.0 if g < m_f[c] else 0.0
+            step = min(
+                vb[c] * dt[c],
+                0.5 * dt[c] * (fine[c, g - 1, 3] + fine[c, g, 3]) + 0.5 * (ab[c] * dt[c] * dt[c]),
+            )
+            bf[c, g] = bf[c, g - 1] + w * step
+    sel, n_s = _pick_samples(sf, m_f, h, length)
+    return fine, tf, sf, bf, sel, n_s
+
+
+@njit(cache=True)
+def _samples(fine: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    """The level-0 samples' positions, ((n * N), 3) m, row-major over (n, N)."""
+    n, N = sel.shape
+    q = np.empty((n * N, 3))
+    for c in range(n):
+        for w in range(N):
+            for k in range(3):
+                q[c * N + w, k] = fine[c, sel[c, w], k]
+    return q
+
+
+@njit(cache=True)
+def _cut(
+    fine: np.ndarray,
+    tf: np.ndarray,
+    sf: np.ndarray,
+    sel: np.ndarray,
+    n_s: np.ndarray,
+    obs: np.ndarray,
+    observe: np.ndarray,
+    length: float,
+    observed_only: bool,
+    fence: np.ndarray,
+    use_fence: bool,
+    mode: int,
+    views: tuple,
+    frustum: tuple,
+    margin: float,
+    near_m: float,
+) -> np.ndarray:
+    """Cut each path at its first sample unobserved or out of the fence (in place on n_s).
+
+    A sample is observed if it is the first, past ``length``, on a path exempt from the
+    test (``observe`` False), or seen free: by ``obs`` (n, N) when ``mode`` is -1, else
+    by :func:`~tubefly.planning.map.seen_point` of the map's records in that mode, asked
+    only up to the first sample that fails. ``fence`` (2, 3) is the box (inset by the buffer) a
+    sample must not be further out of than the path's start. Returns ``unknown`` (n, 2):
+    the travelled distance and time of the last sample before the cut (inf: no cut).
+    """
+    n = sel.shape[0]
+    unknown = np.full((n, 2), np.inf)
+    if not (observed_only or use_fence):
+        return unknown
+    for c in range(n):
+        i0 = sel[c, 0]
+        for w in range(n_s[c]):
+            i = sel[c, w]
+            ok = True
+            if observed_only and not (w == 0 or sf[c, i] >= length or not observe[c]):
+                if mode >= 0:
+                    x, y, z = fine[c, i, 0], fine[c, i, 1], fine[c, i, 2]
+                    ok = seen_point(x, y, z, mode, views, frustum, margin, near_m)
+                else:
+                    ok = obs[c, w]
+            if ok and use_fence:
+                for k in range(3):
+                    o = max(max(fence[0, k] - fine[c, i, k], fine[c, i, k] - fence[1, k]), 0.0)
+                    o0 = max(max(fence[0, k] - fine[c, i0, k], fine[c, i0, k] - fence[1, k]), 0.0)
+                    if not o <= o0 + 1e-9:
+                        ok = False
+            if not ok:
+                last = sel[c, w - 1]
+                n_s[c] = w
+                unknown[c, 0], unknown[c, 1] = sf[c, last], tf[c, last]
+                break
+    return unknown
+
+
+@njit(cache=True)
+def _trace_start(
+    bf: np.ndarray, sel: np.ndarray, b: float, finest: float, window: int, m_total: int
+) -> tuple:
+    """The state of the query rounds: ``(ub, ff, fail, pieces, spare, qc, qi, win)``."""
+    n, N = sel.shape
+    gmax = 0.0
+    for c in range(n):
+        for w in range(N - 1):
+            gmax = max(gmax, bf[c, sel[c, w + 1]] - bf[c, sel[c, w]])
+    ub = b + max(gmax, finest)
+    ff = np.full((n, m_total), np.nan)
+    fail = np.full((n, 4), np.inf)  # first collision (m, s), first point inside (m, s)
+    cap = 4 * n * N + 16
+    pieces = np.zeros((cap, 3), dtype=np.int64)
+    spare = np.zeros((cap, 3), dtype=np.int64)
+    qc = np.zeros(n * N + cap, dtype=np.int64)
+    qi = np.zeros_like(qc)
+    win = np.array([0, window, 0, 0], dtype=np.int64)
+    return ub, ff, fail, pieces, spare, qc, qi, win
+
+
+@njit(cache=True)
+def _finish(
+    fine: np.ndarray,
+    tf: np.ndarray,
+    sf: np.ndarray,
+    sel: np.ndarray,
+    n_s: np.ndarray,
+    fail: np.ndarray,
+    unknown: np.ndarray,
+    length: float,
+    backup_margin: float,
+    a_stop: float,
+    j_stop: float,
+    min_commit: float,
+) -> tuple:
+    """The outcome of :func:`check_primitives` from its rounds' ``fail`` and cut.
+
+    Returns ``(free, collision_m, clear_m, t_end_rel, backup_t_rel, obstacle_t_rel)``.
+    """
+    n = fail.shape[0]
+    obstacle_t = np.empty(n)
+    free = np.empty(n, dtype=np.bool_)
+    t_end = np.empty(n)
+    clear = np.empty(n)
+    for c in range(n):
+        # the piece ending at a point inside the buffer always fails at the finest level;
+        # should rounding leave one without, the point itself bounds the collision
+        if fail[c, 2] < fail[c, 0]:
+            fail[c, 0], fail[c, 1] = fail[c, 2], fail[c, 3]
+        obstacle_t[c] = fail[c, 1] if math.isfinite(fail[c, 0]) else np.inf
+        if unknown[c, 0] < fail[c, 0]:
+            fail[c, 0], fail[c, 1] = unknown[c, 0], unknown[c, 1]
+        free[c] = not math.isfinite(fail[c, 0])
+        t_end[c] = tf[c, sel[c, n_s[c] - 1]] if free[c] else fail[c, 1]
+        clear[c] = length if free[c] else min(fail[c, 0], length)
+    backup = _backup_times(
+        fine, tf, sf, clear, t_end, backup_margin, a_stop, j_stop, min_commit, 40
+    )
+    return free, fail[:, 0].copy(), clear, t_end, backup, obstacle_t
+
+
+@njit(cache=True)
+def _backup_times(
+    fine: np.ndarray,
+    tf: np.ndarray,
+    sf: np.ndarray,
+    clear: np.ndarray,
+    t_end: np.ndarray,
+    backup_margin: float,
+    a_stop: float,
+    j_stop: float,
+    min_commit: float,
+    n_eval: int,
+) -> np.ndarray:
+    """Latest grid time from which a stop along the path fits the certified length, s.
+
+    At every few points of the fine grid (about ``n_eval`` per primitive): travelled
+    ``s`` (chords, m) plus the jerk-limited stopping distance from the path speed and
+    tangential acceleration (a central difference of the speed on the grid) plus
+    ``backup_margin`` (m) must not exceed the certified length, and the point must lie
+    before the certified end. The latest such point before the first that fails is the
+    branch, if it lies at least ``min_commit`` (s) after the start. The grid is fine
+    because a primitive accelerating from rest needs little room to stop in its first
+    tenths of a second and much more soon after (at 6 m/s^2 and a 10 m/s^3 stop jerk
+    the acceleration alone carries it 1.8 m/s further). Returns (n,) relative times,
+    NaN where no branch fits.
+    """
+    n, M = fine.shape[0], fine.shape[1]
+    stride = max(1, -(-M // n_eval))
+    out = np.full(n, np.nan)
+    for c in range(n):
+        found = False
+        for i in range(0, M, stride):
+            # central difference of the speed (one-sided at the ends)
+            if i == 0:
+                du = (fine[c, 1, 3] - fine[c, 0, 3]) / max(tf[c, 1] - tf[c, 0], 1e-9)
+            elif M <= 2:
+                du = 0.0
+            else:
+                k = min(i, M - 2)
+                dt0 = max(tf[c, k] - tf[c, k - 1], 1e-9)
+                dt1 = max(tf[c, k + 1] - tf[c, k], 1e-9)
+                du = (fine[c, k + 1, 3] - fine[c, k - 1, 3]) / (dt1 + dt0)
+            d_stop = max(stop_distance_nb(fine[c, i, 3], du, j_stop, a_stop), 0.0)
+            fits = (sf[c, i] + d_stop + backup_margin <= clear[c] + 1e-9) and (
+                tf[c, i] <= t_end[c] + 1e-9
+            )
+            if not fits:
+                break
+            out[c] = tf[c, i]
+            found = True
+        # a branch sooner than min_commit after the start commits to nothing but a twitch
+        if found and out[c] - tf[c, 0] < min_commit - 1e-9:
+            out[c] = np.nan
+    return out
+
+
+@njit(cache=True)
+def _check_grid(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    tau0: np.ndarray,
+    observe: np.ndarray,
+    fence: np.ndarray,
+    use_fence: bool,
+    b: float,
+    length: float,
+    cfg: np.ndarray,
+    observed_only: bool,
+    grids: tuple,
+    cell: float,
+    views: tuple,
+    frustum: tuple,
+    obs_mode: int,
+) -> tuple:
+    """:func:`check_primitives` against a map of point grids, in one compiled call.
+
+    ``cfg``: (h, finest, max grid, first window, backup margin, a_stop, j_stop,
+    min_commit, observed margin, near_m); ``grids``: the two point grids' arrays
+    (:attr:`~tubefly.planning.pointgrid.PointGrid.arrays`); ``views`` and ``frustum``
+    the observed-space records (``obs_mode`` 1 and 2; 0: everything observed).
+    """
+    h, finest = cfg[0], cfg[1]
+    fine, tf, sf, bf, sel, n_s = _prepare(t, p, v, a, j, tau0, length, h, finest, int(cfg[2]))
+    unknown = _cut(
+        fine, tf, sf, sel, n_s, _NO_OBS, observe, length, observed_only, fence, use_fence,
+        obs_mode, views, frustum, cfg[8], cfg[9],
+    )  # fmt: skip
+    ub, ff, fail, pieces, spare, qc, qi, win = _trace_start(
+        bf, sel, b, finest, int(cfg[3]), fine.shape[1]
+    )
+    ga, gb = grids
+    ub2 = ub * ub
+    fq = np.zeros(qc.shape[0])
+    m, n_pieces, rounds, n_queries = 0, 0, 0, 0
+    while True:
+        n_pieces, m = _trace_round(
+            qc, qi, fq, m, ff, sf, bf, tf, sel, n_s, fail, pieces, n_pieces, spare, win,
+            b, finest,
+        )  # fmt: skip
+        if m == 0:
+            break
+        for r in range(m):
+            x, y, z = fine[qc[r], qi[r], 0], fine[qc[r], qi[r], 1], fine[qc[r], qi[r], 2]
+            best = nearest_sq(x, y, z, ub2, *ga, cell)
+            best = nearest_sq(x, y, z, best, *gb, cell)
+            fq[r] = capped_distance(best, ub)
+        rounds += 1
+        n_queries += m
+    out = _finish(fine, tf, sf, sel, n_s, fail, unknown, length, cfg[4], cfg[5], cfg[6], cfg[7])
+    return out, rounds, n_queries
+
+
+_CFG: dict[int, tuple[PlannerConfig, np.ndarray]] = {}
+
+
+def _config_vector(config: PlannerConfig, buffer_m: float) -> np.ndarray:
+    """The check's parameters as the kernel takes them (see :func:`_check_grid`)."""
+    hit = _CFG.get(id(config))
+    if hit is None or hit[0] is not config:
+        vec = np.array(
+            [
+                config.trace_sample_step_m,
+                config.trace_min_step_m,
+                config.trace_max_grid,
+                config.trace_window_samples,
+                config.backup_margin_m,
+                config.a_stop_mps2,
+                config.j_stop_mps3,
+                config.min_commit_s,
+                0.0,
+                config.observed_near_m,
+            ],
+            dtype=np.float64,
+        )
+        if len(_CFG) > 64:
+            _CFG.clear()
+        hit = _CFG[id(config)] = (config, vec)
+    vec = hit[1].copy()
+    vec[8] = config.observed_margin_fraction * buffer_m
+    return vec
+
+
 def check_primitives(
     seg: Segments,
     tau0: np.ndarray,
@@ -255,147 +624,67 @@ def check_primitives(
     length. Committing to a primitive is committing to that stop (``SAFETY.md``).
     """
     b = float(buffer_m)
+    length = float(length_m)
     n = seg.t.shape[0]
-    tau0 = np.asarray(tau0, dtype=float).reshape(n)
-    h, finest = config.trace_sample_step_m, config.trace_min_step_m
-    vb = np.sqrt(np.sum(seg.speed_bound() ** 2, axis=-1))
-    ab = np.sqrt(np.sum(seg.accel_bound() ** 2, axis=-1))
-    v_end = np.sqrt(np.sum(seg.v[..., -1] ** 2, axis=-1))
-    # a time that surely covers length_m: the phases left, then the coast at |v_f|
-    phases_left = np.maximum(seg.t[..., -1].max(axis=1) - tau0, 0.0)
-    horizon = phases_left + length_m / np.maximum(v_end, 1e-9)
-    horizon = np.where((vb > 1e-9) & (v_end > 1e-9), horizon, 0.0)
-    m_f = np.clip(np.ceil(horizon * vb / finest).astype(np.int64) + 1, 2, config.trace_max_grid)
-    M = int(m_f.max())
-    grid = np.arange(M)
-    dt = horizon / (m_f - 1)
-    tf = tau0[:, None] + np.minimum(grid[None, :], (m_f - 1)[:, None]) * dt[:, None]
-    fine = segment_positions_speeds(seg, np.repeat(np.arange(n), M), tf.reshape(-1)).reshape(
-        n, M, 4
+    t, p, v, a, j = (
+        np.ascontiguousarray(x, dtype=np.float64) for x in (seg.t, seg.p, seg.v, seg.a, seg.j)
     )
-    sf = np.zeros((n, M))
-    np.cumsum(np.linalg.norm(np.diff(fine[:, :, :3], axis=1), axis=2), axis=1, out=sf[:, 1:])
-    step = np.where(grid[None, 1:] < m_f[:, None], 1.0, 0.0) * np.minimum(
-        (vb * dt)[:, None],
-        0.5 * dt[:, None] * (fine[:, :-1, 3] + fine[:, 1:, 3]) + 0.5 * (ab * dt * dt)[:, None],
+    tau0 = np.ascontiguousarray(np.asarray(tau0, dtype=np.float64).reshape(n))
+    obs_mask = np.ones(n, dtype=np.bool_) if observe is None else np.asarray(observe, dtype=bool)
+    use_fence = fence is not None
+    box = _NO_FENCE if fence is None else np.array([fence[0], fence[1]], dtype=np.float64)
+    cfg = _config_vector(config, b)
+    grid = getattr(memory, "kernel_inputs", None)
+    if grid is not None:
+        grids, cell, views, frustum, mode = grid(config)
+        (free, coll, clear, t_end, backup, obst), rounds, n_q = _check_grid(
+            t, p, v, a, j, tau0, obs_mask, box, use_fence, b, length, cfg,
+            bool(config.observed_only), grids, cell, views, frustum, mode,
+        )  # fmt: skip
+        return CheckResult(free, coll, clear, t_end, rounds, n_q, backup, obst)
+    # any other memory (R-TIP's four clouds): its own observed test and distances,
+    # between compiled rounds
+    fine, tf, sf, bf, sel, n_s = _prepare(
+        t, p, v, a, j, tau0, length, cfg[0], cfg[1], config.trace_max_grid
     )
-    bf = np.zeros((n, M))
-    np.cumsum(step, axis=1, out=bf[:, 1:])
-    sel, n_s = _pick_samples(sf, m_f, h, float(length_m))
-    rows = np.arange(n)[:, None]
-    # space no view has observed is unknown, not free: cut each path at its first
-    # unobserved sample (not in RTIP.md; see the module docstring)
-    unknown = np.full((n, 2), np.inf)
-    samples = fine[rows, sel, :3]
     obs = np.ones(sel.shape, dtype=bool)
     if config.observed_only:
         obs = memory.observed(
-            samples.reshape(-1, 3),
+            _samples(fine, sel),
             half_fov_rad=0.5 * math.radians(config.hfov_deg),
             range_m=config.sensor_range_m,
             near_m=config.observed_near_m,
-            margin_m=config.observed_margin_fraction * b,
+            margin_m=cfg[8],
         ).reshape(sel.shape)
-        obs[:, 0] = True
-        obs |= sf[rows, sel] >= length_m  # the end sample past the check length
-        if observe is not None:
-            obs[~np.asarray(observe, dtype=bool)] = True
-    if fence is not None:
-        lo, hi = (np.asarray(x, dtype=float).reshape(1, 1, 3) for x in fence)
-        out = np.maximum(np.maximum(lo - samples, samples - hi), 0.0)
-        obs &= np.all(out <= out[:, :1, :] + 1e-9, axis=2)
-    if config.observed_only or fence is not None:
-        blind = ~obs & (np.arange(sel.shape[1])[None, :] < n_s[:, None])
-        cut = np.flatnonzero(blind.any(axis=1))
-        first = np.argmax(blind[cut], axis=1)
-        n_s = n_s.copy()
-        n_s[cut] = first
-        last = sel[cut, first - 1]
-        unknown[cut, 0], unknown[cut, 1] = sf[cut, last], tf[cut, last]
-    gaps = np.diff(bf[rows, sel], axis=1)
-    ub = b + max(float(gaps.max(initial=0.0)), finest)
-    ff = np.full((n, M), np.nan)
-    fail = np.full((n, 4), np.inf)  # first collision (m, s), first point inside (m, s)
-    cap = 4 * n * sel.shape[1] + 16
-    pieces = np.zeros((cap, 3), dtype=np.int64)
-    spare = np.zeros((cap, 3), dtype=np.int64)
-    qc = np.zeros(n * sel.shape[1] + cap, dtype=np.int64)
-    qi = np.zeros_like(qc)
-    win = np.array([0, config.trace_window_samples, 0, 0], dtype=np.int64)
+    unknown = _cut(
+        fine, tf, sf, sel, n_s, obs, obs_mask, length, bool(config.observed_only), box,
+        use_fence, -1, _NO_VIEWS, _NO_FRUSTUM, 0.0, 0.0,
+    )  # fmt: skip
+    ub, ff, fail, pieces, spare, qc, qi, win = _trace_start(
+        bf, sel, b, cfg[1], config.trace_window_samples, fine.shape[1]
+    )
     fq = np.zeros(0)
     m, n_pieces, rounds, n_queries = 0, 0, 0, 0
     while True:
         n_pieces, m = _trace_round(
             qc, qi, fq, m, ff, sf, bf, tf, sel, n_s, fail, pieces, n_pieces, spare, win,
-            b, finest,
+            b, cfg[1],
         )  # fmt: skip
         if m == 0:
             break
         fq = memory.distance(fine[qc[:m], qi[:m], :3], ub)
         rounds += 1
         n_queries += m
-    # the piece ending at a point inside the buffer always fails at the finest level;
-    # should rounding leave one without, the point itself bounds the collision
-    late = fail[:, 2] < fail[:, 0]
-    fail[late, 0], fail[late, 1] = fail[late, 2], fail[late, 3]
-    obstacle_t = np.where(np.isfinite(fail[:, 0]), fail[:, 1], np.inf)
-    blind = unknown[:, 0] < fail[:, 0]
-    fail[blind, 0], fail[blind, 1] = unknown[blind, 0], unknown[blind, 1]
-    fail_s, fail_t = fail[:, 0], fail[:, 1]
-    free = ~np.isfinite(fail_s)
-    t_end = np.where(free, tf[np.arange(n), sel[np.arange(n), n_s - 1]], fail_t)
-    clear = np.where(free, length_m, np.minimum(fail_s, length_m))
-    backup = _backup_times(fine, tf, sf, clear, t_end, config)
-    return CheckResult(free, fail_s, clear, t_end, rounds, n_queries, backup, obstacle_t)
-
-
-def _backup_times(
-    fine: np.ndarray,
-    tf: np.ndarray,
-    sf: np.ndarray,
-    clear: np.ndarray,
-    t_end: np.ndarray,
-    config: PlannerConfig,
-    n_eval: int = 40,
-) -> np.ndarray:
-    """Latest grid time from which a stop along the path fits the certified length, s.
-
-    At every few points of the fine grid (about ``n_eval`` per primitive): travelled
-    ``s`` (chords, m) plus the jerk-limited stopping distance from the path speed and
-    tangential acceleration (a central difference of the speed on the grid) plus
-    ``backup_margin_m`` must not exceed the certified length, and the point must lie
-    before the certified end. The latest such point before the first that fails is the
-    branch, if it lies at least ``min_commit_s`` after the start. The grid is fine
-    because a primitive accelerating from rest needs little room to stop in its first
-    tenths of a second and much more soon after (at 6 m/s^2 and a 10 m/s^3 stop jerk
-    the acceleration alone carries it 1.8 m/s further). Returns (n,) relative times,
-    NaN where no branch fits.
-    """
-    n, M = fine.shape[:2]
-    stride = max(1, -(-M // n_eval))
-    idx = np.arange(0, M, stride)
-    speed = fine[:, :, 3]
-    dt = np.maximum(np.diff(tf, axis=1), 1e-9)
-    du = np.zeros_like(speed)
-    if M > 2:
-        du[:, 1:-1] = (speed[:, 2:] - speed[:, :-2]) / (dt[:, 1:] + dt[:, :-1])
-        du[:, -1] = du[:, -2]
-    du[:, 0] = (speed[:, 1] - speed[:, 0]) / dt[:, 0]
-    u_k, a_k = speed[:, idx], du[:, idx]
-    limits = AxisLimits(j_max=config.j_stop_mps3, a_max=config.a_stop_mps2)
-    d_stop = velocity_change_segments(
-        np.zeros(u_k.size), u_k.reshape(-1), a_k.reshape(-1), np.zeros(u_k.size), limits=limits
-    ).p[:, -1]
-    d_stop = np.maximum(d_stop.reshape(u_k.shape), 0.0)
-    t_k = tf[:, idx]
-    fits = (sf[:, idx] + d_stop + config.backup_margin_m <= clear[:, None] + 1e-9) & (
-        t_k <= t_end[:, None] + 1e-9
+    free, coll, clear, t_end, backup, obst = _finish(
+        fine, tf, sf, sel, n_s, fail, unknown, length, cfg[4], cfg[5], cfg[6], cfg[7]
     )
-    # the latest fitting point before the first one that does not fit
-    first_bad = np.where(fits.all(axis=1), fits.shape[1], np.argmin(fits, axis=1))
-    out = np.full(n, np.nan)
-    ok = first_bad > 0
-    out[ok] = t_k[np.flatnonzero(ok), first_bad[ok] - 1]
-    # a branch sooner than min_commit_s after the start commits to nothing but a twitch
-    out[out - tf[:, 0] < config.min_commit_s - 1e-9] = np.nan
-    return out
+    return CheckResult(free, coll, clear, t_end, rounds, n_queries, backup, obst)
+
+
+_NO_FENCE = np.zeros((2, 3))
+"""The kernels' fence argument when there is none (``use_fence`` False)."""
+_NO_OBS = np.ones((1, 1), dtype=np.bool_)
+"""The kernels' precomputed observed test when the map's records are asked instead."""
+_NO_VIEWS = (np.full((1, 1, 1), np.nan), np.zeros((1, 3, 3)), np.zeros((1, 3)), 1.0, 0.0, 0, 0)
+_NO_FRUSTUM = (np.zeros((0, 3)), np.zeros(0), np.zeros(0), 0.0, 0.0)
+"""The kernels' observed-space records when the memory tests its own (mode -1)."""

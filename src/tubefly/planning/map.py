@@ -6,12 +6,14 @@ and EGO-Planner (Zhou et al. 2021), with the depth images themselves as the reco
 free space instead of a voxel grid:
 
 - **Occupied**: each cloud's points (world frame W, m, built with the estimated pose) are
-  kept, one per ``voxel_m`` cube, in k-d trees: the newest cloud whole, the points new
-  since the last chunk in a *fresh* tree, and older ones in chunks of ``chunk_period_s``.
-  A chunk is forgotten only once its whole box is farther than ``keep_radius_m`` from the
-  camera (horizontally): it no longer matters to any path the planner can check from
-  here (check length plus the longest stop). Distances are to the nearest kept point
-  (exact, 1-Lipschitz: what the sphere tracing of :mod:`tubefly.planning.check` needs).
+  kept, one per ``voxel_m`` cube (the first point seen in it), in chunks of
+  ``chunk_period_s``; the newest cloud is kept whole besides. A chunk is forgotten only
+  once its whole box is farther than ``keep_radius_m`` from the camera (horizontally):
+  it no longer matters to any path the planner can check from here (check length plus
+  the longest stop). Distances are to the nearest kept point (exact, 1-Lipschitz: what
+  the sphere tracing of :mod:`tubefly.planning.check` needs), from two compiled point
+  grids (:mod:`tubefly.planning.pointgrid`): the kept points' (points enter it as they
+  are seen, and it is rebuilt when chunks are forgotten) and the newest cloud's.
 - **Free**: each depth image is kept (as a :class:`DepthView`, with the estimated camera
   pose it was taken from) while the camera is within ``keep_radius_m`` of it, a new one
   once the camera moved ``view_min_motion_m`` or turned ``view_min_turn_rad``, at most
@@ -36,9 +38,20 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, typed, types
+from numba import njit
 
 from tubefly.planning.memory import StoredCloud, build_cloud
+from tubefly.planning.pointgrid import (
+    PointGrid,
+    VoxelSet,
+    capped_distance,
+    grid_clear,
+    grid_distances,
+    grid_insert,
+    nearest_sq,
+    pack_cell,
+    set_insert,
+)
 
 
 @dataclass(frozen=True)
@@ -63,6 +76,61 @@ class DepthView:
 
 
 @njit(cache=True)
+def observed_point(
+    qx: float,
+    qy: float,
+    qz: float,
+    margin: float,
+    depths: np.ndarray,
+    rotations: np.ndarray,
+    origins: np.ndarray,
+    focal_px: float,
+    max_range_m: float,
+    n_views: int,
+    newest: int,
+) -> bool:
+    """Whether some view saw the point q (m, W) free, with a disc of ``margin`` (m).
+
+    ``depths`` (V, H, W), ``rotations`` (V, 3, 3) optical -> world, ``origins`` (V, 3):
+    a ring of views of which the first ``n_views`` are valid, ``newest`` the index of the
+    newest; views are tried newest first. See the module docstring for the test.
+    """
+    height, width = depths.shape[1], depths.shape[2]
+    for step in range(n_views):
+        v = (newest - step) % n_views
+        dx = qx - origins[v, 0]
+        dy = qy - origins[v, 1]
+        dz = qz - origins[v, 2]
+        R = rotations[v]
+        cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+        cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+        if z <= 1e-3 or z + margin > max_range_m:
+            continue
+        u = focal_px * cx / z + 0.5 * width
+        row = focal_px * cy / z + 0.5 * height
+        half = focal_px * margin / z
+        j0 = math.floor(u - half)
+        j1 = math.floor(u + half)
+        i = math.floor(row)
+        if j0 < 0 or j1 > width - 1 or i < 0 or i > height - 1:
+            continue
+        limit = z + margin
+        free = True
+        for ii in range(max(i - 1, 0), min(i + 2, height)):
+            for jj in range(j0, j1 + 1):
+                d = depths[v, ii, jj]
+                if d == d and d < limit:
+                    free = False
+                    break
+            if not free:
+                break
+        if free:
+            return True
+    return False
+
+
+@njit(cache=True)
 def observed_nb(
     q: np.ndarray,
     margin: float,
@@ -74,68 +142,139 @@ def observed_nb(
     n_views: int,
     newest: int,
 ) -> np.ndarray:
-    """Whether some view saw each point of ``q`` ((m, 3) m, W) free, disc ``margin`` m.
-
-    ``depths`` (V, H, W), ``rotations`` (V, 3, 3) optical -> world, ``origins`` (V, 3):
-    a ring of views of which the first ``n_views`` are valid, ``newest`` the index of the
-    newest; views are tried newest first. See the module docstring for the test.
-    """
-    m = q.shape[0]
-    height, width = depths.shape[1], depths.shape[2]
-    out = np.zeros(m, dtype=np.bool_)
-    for k in range(m):
-        for step in range(n_views):
-            v = (newest - step) % n_views
-            dx = q[k, 0] - origins[v, 0]
-            dy = q[k, 1] - origins[v, 1]
-            dz = q[k, 2] - origins[v, 2]
-            R = rotations[v]
-            cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-            cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-            z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
-            if z <= 1e-3 or z + margin > max_range_m:
-                continue
-            u = focal_px * cx / z + 0.5 * width
-            row = focal_px * cy / z + 0.5 * height
-            half = focal_px * margin / z
-            j0 = math.floor(u - half)
-            j1 = math.floor(u + half)
-            i = math.floor(row)
-            if j0 < 0 or j1 > width - 1 or i < 0 or i > height - 1:
-                continue
-            limit = z + margin
-            free = True
-            for ii in range(max(i - 1, 0), min(i + 2, height)):
-                for jj in range(j0, j1 + 1):
-                    d = depths[v, ii, jj]
-                    if d == d and d < limit:
-                        free = False
-                        break
-                if not free:
-                    break
-            if free:
-                out[k] = True
-                break
+    """:func:`observed_point` of each point of ``q`` ((m, 3) m, W), (m,) bool."""
+    out = np.zeros(q.shape[0], dtype=np.bool_)
+    for k in range(q.shape[0]):
+        out[k] = observed_point(
+            q[k, 0], q[k, 1], q[k, 2], margin, depths, rotations, origins, focal_px,
+            max_range_m, n_views, newest,
+        )  # fmt: skip
     return out
 
 
 @njit(cache=True)
-def _insert_new(keys: np.ndarray, seen: dict) -> np.ndarray:
-    """Mark which of ``keys`` are not in ``seen`` yet, and insert them (a compiled set)."""
-    new = np.zeros(keys.shape[0], dtype=np.bool_)
-    for i in range(keys.shape[0]):
-        k = keys[i]
-        if k not in seen:
-            seen[k] = True
-            new[i] = True
-    return new
+def in_frustum(
+    qx: float,
+    qy: float,
+    origins: np.ndarray,
+    cos_yaw: np.ndarray,
+    sin_yaw: np.ndarray,
+    range_m: float,
+    cos_half: float,
+) -> bool:
+    """Whether q lies within ``range_m`` (m) and the half angle of some pose, horizontally.
+
+    The frustum stand-in for views (:meth:`PlannerMap.observed` without depth images);
+    ``cos_half`` the cosine of the half field of view.
+    """
+    for v in range(origins.shape[0]):
+        dx = qx - origins[v, 0]
+        dy = qy - origins[v, 1]
+        dist = np.hypot(dx, dy)
+        along = dx * cos_yaw[v] + dy * sin_yaw[v]
+        if dist <= range_m and along >= cos_half * dist:
+            return True
+    return False
 
 
 @njit(cache=True)
-def _remove(keys: np.ndarray, seen: dict) -> None:
-    """Forget ``keys`` (those of a forgotten chunk)."""
-    for i in range(keys.shape[0]):
-        seen.pop(keys[i], False)
+def seen_point(
+    qx: float,
+    qy: float,
+    qz: float,
+    mode: int,
+    views: tuple,
+    frustum: tuple,
+    margin: float,
+    near_m: float,
+) -> bool:
+    """:meth:`PlannerMap.observed` of one point, from :meth:`PlannerMap.kernel_inputs`.
+
+    ``mode`` 1: the views' test; 2: the poses' frustum; 0: everything observed. Points
+    within ``near_m`` (m) of the newest pose count as observed.
+    """
+    if mode == 0:
+        return True
+    if mode == 1:
+        depths, rot, org, focal, vrange, n_views, newest = views
+        seen = observed_point(qx, qy, qz, margin, depths, rot, org, focal, vrange, n_views, newest)
+    else:
+        origins, cos_yaw, sin_yaw, frange, cos_half = frustum
+        seen = in_frustum(qx, qy, origins, cos_yaw, sin_yaw, frange, cos_half)
+    poses = frustum[0]
+    if not seen and poses.shape[0] > 0:
+        o = poses.shape[0] - 1
+        seen = np.hypot(qx - poses[o, 0], qy - poses[o, 1]) <= near_m
+    return seen
+
+
+@njit(cache=True)
+def _take_cloud(
+    points: np.ndarray,
+    voxel_m: float,
+    table: np.ndarray,
+    bits: int,
+    newest: tuple,
+    kept: tuple,
+    inv_cell: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Take a cloud into the map's compiled structures; its finite and its new points.
+
+    Each finite point's voxel (``floor(x / voxel_m)`` per axis) is inserted into the set
+    ``table``; the first point of each new voxel is new. The finite points fill the
+    ``newest`` grid (emptied first), the new ones join the ``kept`` grid (both with room
+    already). Returns ``(finite (k, 3), new (m, 3), their voxel keys (m,))``, the new
+    ones in the order of their keys (the order of the ``np.unique`` this replaces).
+    """
+    n = points.shape[0]
+    finite = np.empty((n, 3))
+    new_idx = np.empty(n, dtype=np.int64)
+    new_key = np.empty(n, dtype=np.int64)
+    k = 0
+    m = 0
+    for r in range(n):
+        x, y, z = points[r, 0], points[r, 1], points[r, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            continue
+        finite[k, 0], finite[k, 1], finite[k, 2] = x, y, z
+        key = pack_cell(math.floor(x / voxel_m), math.floor(y / voxel_m), math.floor(z / voxel_m))
+        if set_insert(table, key, bits):
+            new_idx[m] = k
+            new_key[m] = key
+            m += 1
+        k += 1
+    order = np.argsort(new_key[:m])
+    finite = finite[:k].copy()
+    new_pts = finite[new_idx[:m][order]]
+    cells, cols, boxes, used, pts, nxt, meta = newest
+    grid_clear(cells, cols, used, meta)
+    grid_insert(cells, cols, boxes, used, pts, nxt, meta, finite, inv_cell)
+    grid_insert(*kept, new_pts, inv_cell)
+    return finite, new_pts, new_key[:m][order]
+
+
+@njit(cache=True)
+def _two_grid_distances(q: np.ndarray, ub: float, ga: tuple, gb: tuple, cell: float) -> np.ndarray:
+    """Capped nearest-point distance of each row of ``q`` ((m, 3) m) over two grids, m."""
+    out = np.empty(q.shape[0])
+    ub2 = ub * ub
+    for r in range(q.shape[0]):
+        x, y, z = q[r, 0], q[r, 1], q[r, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            out[r] = ub
+            continue
+        best = nearest_sq(x, y, z, ub2, *ga, cell)
+        best = nearest_sq(x, y, z, best, *gb, cell)
+        out[r] = capped_distance(best, ub)
+    return out
+
+
+GRID_CELL_M = 0.5
+"""Cell of the map's point grids, m (assumed; queries at 0.35-0.7 m cost about the same,
+0.25 m and 1 m twice as much, on pole clouds with the check's bounds of about 1 m)."""
+
+_EMPTY_GRID = PointGrid(GRID_CELL_M, capacity=16, bits=4)
+"""A grid without points (the kept map of :class:`_NewestOnly`)."""
 
 
 class _NewestOnly:
@@ -146,48 +285,32 @@ class _NewestOnly:
     stays certified unless a newest cloud says otherwise.
     """
 
-    def __init__(self, cloud: StoredCloud | None) -> None:
-        self._clouds = [] if cloud is None or cloud.tree is None else [cloud]
+    def __init__(self, owner: PlannerMap) -> None:
+        self._owner = owner
 
     def clouds(self) -> list[StoredCloud]:
         """The newest cloud (or nothing)."""
-        return self._clouds
+        cloud = self._owner.newest
+        return [] if cloud is None or cloud.tree is None else [cloud]
 
     def distance(self, query_world: np.ndarray, upper_bound_m: float = np.inf) -> np.ndarray:
         """Distance to the newest cloud's nearest point, m, capped (see PlannerMap)."""
-        return _distance(self._clouds, query_world, upper_bound_m)
+        q = np.ascontiguousarray(query_world, dtype=np.float64).reshape(-1, 3)
+        grid = self._owner.newest_grid
+        return grid_distances(q, float(upper_bound_m), *grid.arrays, grid.cell_m)
 
     def observed(self, query_world: np.ndarray, **_: object) -> np.ndarray:
         """Everything (a re-check keeps no observed-space cut)."""
         return np.ones(len(np.asarray(query_world).reshape(-1, 3)), dtype=bool)
 
-
-def _distance(
-    clouds: list[StoredCloud], query_world: np.ndarray, upper_bound_m: float
-) -> np.ndarray:
-    """Nearest-point distance over several trees, capped; trees beyond the cap skipped."""
-    q = np.asarray(query_world, dtype=float).reshape(-1, 3)
-    ub = float(upper_bound_m)
-    best = np.full(len(q), ub)
-    if len(q) == 0:
-        return best
-    qlo, qhi = q.min(axis=0).tolist(), q.max(axis=0).tolist()
-    for cloud in clouds:
-        if cloud.tree is None:
-            continue
-        gap2 = 0.0
-        for lo, hi, a, b in zip(cloud.box[0], cloud.box[1], qlo, qhi, strict=True):
-            g = max(lo - b, a - hi, 0.0)
-            gap2 += g * g
-        if gap2 > ub * ub:
-            continue
-        d, _ = cloud.tree.query(q, k=1, distance_upper_bound=ub)
-        np.minimum(best, d, out=best)
-    return best
+    def kernel_inputs(self, config: object) -> tuple:
+        """What :func:`~tubefly.planning.check.check_primitives` compiles against."""
+        grids, cell, views, frustum, _ = self._owner.kernel_inputs(config)
+        return (_EMPTY_GRID.arrays, grids[1]), cell, views, frustum, 0
 
 
 _COMBINE_EVERY = 4
-"""The chunks are combined into one tree (and far ones forgotten) every this many periods."""
+"""Far chunks are forgotten (and the kept grid rebuilt) every this many chunk periods."""
 
 
 class PlannerMap:
@@ -196,10 +319,8 @@ class PlannerMap:
     Args:
         voxel_m: one kept point per cube of this side, m (assumed 0.05: below the
             camera's pixel spacing beyond 3 m).
-        chunk_period_s: points new for this long become a chunk, s (assumed 0.25: the
-            fresh points' tree, rebuilt every frame, stays small; the chunks' combined
-            tree, a few ms for the 10-20 thousand points kept in a forest, is rebuilt
-            every fourth period).
+        chunk_period_s: points new for this long become a chunk, s (assumed 0.25; far
+            chunks are forgotten every fourth period).
         keep_radius_m: chunks and views farther than this from the camera (horizontally)
             are forgotten, m (assumed 12: twice the sensor range).
         max_views: depth images kept (assumed 64).
@@ -226,18 +347,22 @@ class PlannerMap:
         self.max_views = int(max_views)
         self.view_min_motion_m = float(view_min_motion_m)
         self.view_min_turn_rad = float(view_min_turn_rad)
-        self.newest: StoredCloud | None = None
-        self._chunks: list[tuple[np.ndarray, np.ndarray]] = []  # (points, their voxel keys)
+        # (points, their voxel keys, box lo, box hi) of each sealed chunk
+        self._chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._fresh: list[np.ndarray] = []
         self._fresh_keys: list[np.ndarray] = []
-        self._fresh_cloud: StoredCloud | None = None
-        self._keys = typed.Dict.empty(types.int64, types.boolean)
-        self._combined: StoredCloud | None = None  # one tree over the combined chunks
-        self._pending: list[StoredCloud] = []  # trees of the chunks sealed since
-        self._seals = 0  # chunk periods since the last combination
+        self._voxels = VoxelSet()
+        self._grid = PointGrid(GRID_CELL_M)  # every kept point
+        self.newest_grid = PointGrid(GRID_CELL_M, bits=13)  # the newest cloud's points
+        self._newest_pts: np.ndarray | None = None
+        self._newest_pose: tuple[float, np.ndarray | None, float | None] = (0.0, None, None)
+        self._newest_cloud: StoredCloud | None = None  # built on demand (tests, plots)
+        self._kept_cloud: StoredCloud | None = None  # built on demand
+        self._seals = 0  # chunk periods since far chunks were last forgotten
         self._origin: np.ndarray | None = None
         self._last_chunk_s = -math.inf
         self._poses: list[tuple[np.ndarray, float]] = []  # frustum fallback: cloud poses
+        self._frustum: tuple | None = None  # the poses as kernel arrays, built on demand
         self._depths: np.ndarray | None = None
         self._rot = np.zeros((self.max_views, 3, 3))
         self._org = np.zeros((self.max_views, 3))
@@ -259,57 +384,70 @@ class PlannerMap:
         """Take a new cloud ((n, 3) m, W) at ``stamp_s`` (s), and its depth image if given.
 
         ``origin_m`` ((3,) m, W) and ``yaw_rad`` (rad) are the camera pose (estimated).
+        Non-finite rows are dropped.
         """
-        cloud = build_cloud(stamp_s, points_world, origin_m, yaw_rad)
-        self.newest = cloud
-        if cloud.tree is not None:
-            pts = cloud.tree.data
-            keys = self._voxel_keys(pts)
-            keys, first = np.unique(keys, return_index=True)
-            new = _insert_new(keys, self._keys)
-            if new.any():
-                self._fresh.append(pts[first[new]])
-                self._fresh_keys.append(keys[new])
-                self._fresh_cloud = None
+        pts = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64).reshape(-1, 3))
+        n = len(pts)
+        self._voxels.reserve(n)
+        self.newest_grid.clear()
+        self.newest_grid.reserve(n)
+        self._grid.reserve(n)
+        finite, new_pts, new_keys = _take_cloud(
+            pts, self.voxel_m, self._voxels.table, self._voxels.bits, self.newest_grid.arrays,
+            self._grid.arrays, 1.0 / GRID_CELL_M,
+        )  # fmt: skip
+        self._voxels.size += len(new_keys)
+        self._newest_pts = finite
+        self._newest_pose = (float(stamp_s), origin_m, yaw_rad)
+        self._newest_cloud = None
+        if len(new_keys):
+            self._fresh.append(new_pts)
+            self._fresh_keys.append(new_keys)
+            self._kept_cloud = None
         if stamp_s - self._last_chunk_s >= self.chunk_period_s:
             self._seal_chunk(stamp_s)
         if origin_m is not None and yaw_rad is not None:
             self._poses.append((np.asarray(origin_m, dtype=float).copy(), float(yaw_rad)))
             del self._poses[: -self.max_views]
+            self._frustum = None
         if view is not None:
             self._add_view(view, yaw_rad)
         if origin_m is not None:
             self._origin = np.asarray(origin_m, dtype=float)
 
-    def _voxel_keys(self, pts: np.ndarray) -> np.ndarray:
-        """One int64 per voxel (21 bits an axis, offset so that +-50 km fits)."""
-        cell = np.floor(pts / self.voxel_m).astype(np.int64) + (1 << 20)
-        return (cell[:, 0] << 42) | (cell[:, 1] << 21) | cell[:, 2]
+    @property
+    def newest(self) -> StoredCloud | None:
+        """The newest cloud (its k-d tree built on first use: tests and plots)."""
+        if self._newest_pts is None:
+            return None
+        if self._newest_cloud is None:
+            stamp, origin, yaw = self._newest_pose
+            self._newest_cloud = build_cloud(stamp, self._newest_pts, origin, yaw)
+        return self._newest_cloud
 
     def _seal_chunk(self, stamp_s: float) -> None:
-        """The points new for a chunk period become a chunk, with a tree of its own.
+        """The points new for a chunk period become a chunk.
 
-        Every ``_COMBINE_EVERY`` periods the chunks are combined into one tree (and those
-        now far away forgotten), so a query visits the combined tree, the few chunks
-        sealed since, the fresh points' tree and the newest cloud's.
+        Every ``_COMBINE_EVERY`` periods the chunks now far away are forgotten (and the
+        kept points' grid and voxel set rebuilt without them).
         """
         self._last_chunk_s = float(stamp_s)
         self._seals += 1
         if self._fresh:
             pts = np.concatenate(self._fresh)
             keys = np.concatenate(self._fresh_keys)
-            self._chunks.append((pts, keys))
-            self._pending.append(build_cloud(stamp_s, pts))
-            self._fresh, self._fresh_keys, self._fresh_cloud = [], [], None
+            self._chunks.append((pts, keys, pts.min(axis=0), pts.max(axis=0)))
+            self._fresh, self._fresh_keys = [], []
         if self._seals >= _COMBINE_EVERY:
             self._seals = 0
-            changed = bool(self._pending)
-            if self._origin is not None:
-                changed |= self._forget_far(self._origin)
-            self._pending = []
-            if changed:
-                parts = [pts for pts, _ in self._chunks]
-                self._combined = build_cloud(stamp_s, np.concatenate(parts)) if parts else None
+            if self._origin is not None and self._forget_far(self._origin):
+                self._grid.clear()
+                self._kept_cloud = None
+                if self._chunks:
+                    self._grid.insert(np.concatenate([c[0] for c in self._chunks]))
+                    self._voxels.reset(np.concatenate([c[1] for c in self._chunks]))
+                else:
+                    self._voxels.reset(np.zeros(0, dtype=np.int64))
 
     def _add_view(self, view: DepthView, yaw_rad: float | None) -> None:
         origin = np.asarray(view.origin_m, dtype=float)
@@ -340,33 +478,34 @@ class PlannerMap:
         """Drop the chunks whose box is farther than the keep radius; whether any was."""
         r = self.keep_radius_m
         kept = []
-        for pts, keys in self._chunks:
-            lo, hi = pts.min(axis=0), pts.max(axis=0)
+        for chunk in self._chunks:
+            lo, hi = chunk[2], chunk[3]
             gx = max(lo[0] - origin[0], origin[0] - hi[0], 0.0)
             gy = max(lo[1] - origin[1], origin[1] - hi[1], 0.0)
-            if gx * gx + gy * gy > r * r:
-                _remove(keys, self._keys)
-            else:
-                kept.append((pts, keys))
+            if gx * gx + gy * gy <= r * r:
+                kept.append(chunk)
         dropped = len(kept) < len(self._chunks)
         self._chunks = kept
         return dropped
 
     # ------------------------------------------------------------------ queries
     def clouds(self) -> list[StoredCloud]:
-        """Every tree of the map: the chunks' (combined), the fresh points', the newest."""
-        out = ([] if self._combined is None else [self._combined]) + self._pending
-        if self._fresh:
-            if self._fresh_cloud is None:
-                self._fresh_cloud = build_cloud(self._last_chunk_s, np.concatenate(self._fresh))
-            out.append(self._fresh_cloud)
+        """The kept points and the newest cloud as k-d trees (built on demand: tests, plots).
+
+        The planner's own queries use the compiled grids; these hold the same points.
+        """
+        out = []
+        if self._kept_cloud is None and (self._chunks or self._fresh):
+            self._kept_cloud = build_cloud(self._last_chunk_s, self.points())
+        if self._kept_cloud is not None:
+            out.append(self._kept_cloud)
         if self.newest is not None:
             out.append(self.newest)
         return out
 
     def points(self) -> np.ndarray:
         """Every kept point, (n, 3) m, W (tests and plots; the newest cloud not repeated)."""
-        parts = [pts for pts, _ in self._chunks] + self._fresh
+        parts = [c[0] for c in self._chunks] + self._fresh
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
     @property
@@ -379,14 +518,16 @@ class PlannerMap:
 
         Args:
             query_world: (m, 3) points, m, W.
-            upper_bound_m: cap of the result, m (> 0); trees whose box is farther than
-                it from every query point are skipped.
+            upper_bound_m: cap of the result, m (> 0; only cells within it are visited).
         """
-        return _distance(self.clouds(), query_world, upper_bound_m)
+        q = np.ascontiguousarray(query_world, dtype=np.float64).reshape(-1, 3)
+        return _two_grid_distances(
+            q, float(upper_bound_m), self._grid.arrays, self.newest_grid.arrays, GRID_CELL_M
+        )
 
     def newest_only(self) -> _NewestOnly:
         """The newest cloud alone, with this interface: for re-checking committed plans."""
-        return _NewestOnly(self.newest)
+        return _NewestOnly(self)
 
     def observed(
         self,
@@ -431,3 +572,40 @@ class PlannerMap:
             origin = self._poses[-1][0]
             seen |= np.hypot(q[:, 0] - origin[0], q[:, 1] - origin[1]) <= near_m
         return seen
+
+    def kernel_inputs(self, config: object) -> tuple:
+        """What :func:`~tubefly.planning.check.check_primitives` compiles against.
+
+        ``(grids, cell, views, frustum, mode)``: the kept and newest point grids, their
+        cell (m); the depth views ``(depths, rotations, origins, focal px, range m,
+        count, newest)`` and the poses ``(origins (P, 3), cos yaw, sin yaw, range m,
+        cos of the half field of view)`` that :meth:`observed` tests against, with the
+        ``config``'s range and field of view; mode 1 with views, 2 with poses only, 0
+        with neither (everything observed).
+        """
+        range_m = float(config.sensor_range_m)  # type: ignore[attr-defined]
+        half = 0.5 * math.radians(config.hfov_deg)  # type: ignore[attr-defined]
+        if self._frustum is None:
+            if self._poses:
+                origins = np.array([o for o, _ in self._poses])
+                yaws = np.array([y for _, y in self._poses])
+                self._frustum = (origins, np.cos(yaws), np.sin(yaws))
+            else:
+                self._frustum = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+        frustum = (*self._frustum, range_m, math.cos(half))
+        depths = _NO_DEPTHS if self._depths is None else self._depths
+        views = (
+            depths,
+            self._rot,
+            self._org,
+            self._focal,
+            min(self._range, range_m),
+            self._n_views,
+            self._newest_view,
+        )
+        mode = 1 if (self._n_views > 0 and self._depths is not None) else (2 if self._poses else 0)
+        return (self._grid.arrays, self.newest_grid.arrays), GRID_CELL_M, views, frustum, mode
+
+
+_NO_DEPTHS = np.full((1, 1, 1), np.nan)
+"""The kernels' depth images before the first view."""

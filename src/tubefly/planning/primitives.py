@@ -258,6 +258,16 @@ class Segments:
         return np.abs(self.a).max(-1)
 
 
+@njit(cache=True, inline="always")
+def _advance(p: float, v: float, a: float, d: float, jk: float) -> tuple[float, float, float]:
+    """State ``(p, v, a)`` after ``d`` s at constant jerk ``jk`` (the cubic's increments)."""
+    return (
+        p + v * d + 0.5 * a * d * d + jk * d * d * d / 6.0,
+        v + a * d + 0.5 * jk * d * d,
+        a + jk * d,
+    )
+
+
 @njit(cache=True)
 def _integrate_batch(
     p0: np.ndarray,
@@ -278,12 +288,26 @@ def _integrate_batch(
             d, jk = durations[r, k], jerks[r, k]
             j[r, k] = jk
             t[r, k + 1] = t[r, k] + d
-            p[r, k + 1] = p[r, k] + v[r, k] * d + 0.5 * a[r, k] * d * d + jk * d * d * d / 6.0
-            v[r, k + 1] = v[r, k] + a[r, k] * d + 0.5 * jk * d * d
-            a[r, k + 1] = a[r, k] + jk * d
+            p[r, k + 1], v[r, k + 1], a[r, k + 1] = _advance(p[r, k], v[r, k], a[r, k], d, jk)
         j[r, n_ph] = 0.0
         if abs(a[r, n_ph]) < 1e-9:
             a[r, n_ph] = 0.0
+
+
+@njit(cache=True)
+def stop_distance_nb(u0: float, a0: float, j_max: float, a_max: float) -> float:
+    """Distance to rest from speed ``u0`` (m/s) and acceleration ``a0`` (m/s^2), m.
+
+    The final position of R-TIP's velocity change to ``(0, 0)`` at ``j_max`` and
+    ``a_max`` (no softer jerk), from 0: the compiled twin of
+    ``velocity_change_segments(0, u0, a0, 0, limits=...).p[-1]``, the same operations in
+    the same order (the collision check's backups call it per grid point).
+    """
+    t1, t2, t3, j1, j3 = _solve_axis(u0, a0, 0.0, j_max, a_max, -1.0, 0.0)
+    p, v, a = _advance(0.0, u0, a0, t1, j1)
+    p, v, a = _advance(p, v, a, t2, 0.0)
+    p, v, a = _advance(p, v, a, t3, j3)
+    return p
 
 
 def integrate_phases(
@@ -367,25 +391,40 @@ def positions_speeds_at(
     such points per cycle.
     """
     m = cand.shape[0]
-    n_seg = t.shape[2]
     out = np.empty((m, 4))
     for r in range(m):
         c = cand[r]
         tr = t_rel[r]
         speed2 = 0.0
         for i in range(3):
-            k = 0
-            while k + 1 < n_seg and tr >= t[c, i, k + 1]:
-                k += 1
-            tau = tr - t[c, i, k]
-            if tau < 0.0:
-                tau = 0.0
-            ak, jk = a[c, i, k], j[c, i, k]
-            out[r, i] = p[c, i, k] + v[c, i, k] * tau + 0.5 * ak * tau * tau + jk * tau**3 / 6.0
-            vi = v[c, i, k] + ak * tau + 0.5 * jk * tau * tau
+            out[r, i], vi = _axis_at(t, p, v, a, j, c, i, tr)
             speed2 += vi * vi
         out[r, 3] = math.sqrt(speed2)
     return out
+
+
+@njit(cache=True, inline="always")
+def _axis_at(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    c: int,
+    i: int,
+    tr: float,
+) -> tuple[float, float]:
+    """Position (m) and velocity (m/s) of axis i of batch member c at relative time tr."""
+    n_seg = t.shape[2]
+    k = 0
+    while k + 1 < n_seg and tr >= t[c, i, k + 1]:
+        k += 1
+    tau = tr - t[c, i, k]
+    if tau < 0.0:
+        tau = 0.0
+    ak, jk = a[c, i, k], j[c, i, k]
+    pos = p[c, i, k] + v[c, i, k] * tau + 0.5 * ak * tau * tau + jk * tau**3 / 6.0
+    return pos, v[c, i, k] + ak * tau + 0.5 * jk * tau * tau
 
 
 @njit(cache=True)
@@ -418,9 +457,59 @@ def velocity_change_segments(
     Three phases then the coast at ``vf``; shapes broadcast, e.g. a start state ``(3,)``
     against terminal velocities ``(n, 3)`` of n candidates gives a batch ``(n, 3, 4)``.
     """
-    p0, v0, a0, vf = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (p0, v0, a0, vf)))
+    arrays = [np.asarray(x, dtype=np.float64) for x in (p0, v0, a0, vf)]
+    shape = np.broadcast_shapes(*(x.shape for x in arrays))
+    if all(x.shape == shape[len(shape) - x.ndim :] for x in arrays):
+        # each input repeats along the leading axes (a start state against a batch of
+        # terminal velocities): the compiled kernel indexes it modulo its size
+        m = math.prod(shape)
+        j_soft = -1.0 if limits.j_soft is None else float(limits.j_soft)
+        flat = [np.ascontiguousarray(x).reshape(-1) for x in arrays]
+        out = velocity_change_flat(
+            *flat, m, float(limits.j_max), float(limits.a_max), j_soft, float(limits.soft_dv)
+        )
+        return Segments(*(x.reshape((*shape, 4)) for x in out))
+    p0, v0, a0, vf = np.broadcast_arrays(*arrays)
     durations, jerks = solve_velocity_change(v0, a0, vf, limits=limits)
     return integrate_phases(p0, v0, a0, durations, jerks)
+
+
+@njit(cache=True)
+def velocity_change_flat(
+    p0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    vf: np.ndarray,
+    m: int,
+    j_max: float,
+    a_max: float,
+    j_soft: float,
+    soft_dv: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`velocity_change_segments` of m axes, inputs indexed modulo their size.
+
+    The operations of :func:`solve_velocity_change` then :func:`integrate_phases`, in
+    the same order: ``(t, p, v, a, j)``, each (m, 4).
+    """
+    t = np.empty((m, 4))
+    p = np.empty((m, 4))
+    v = np.empty((m, 4))
+    a = np.empty((m, 4))
+    j = np.empty((m, 4))
+    for r in range(m):
+        pr, vr, ar = p0[r % p0.size], v0[r % v0.size], a0[r % a0.size]
+        t1, t2, t3, j1, j3 = _solve_axis(vr, ar, vf[r % vf.size], j_max, a_max, j_soft, soft_dv)
+        t[r, 0], p[r, 0], v[r, 0], a[r, 0] = 0.0, pr, vr, ar
+        k = 0
+        for d, jk in ((t1, j1), (t2, 0.0), (t3, j3)):
+            j[r, k] = jk
+            t[r, k + 1] = t[r, k] + d
+            p[r, k + 1], v[r, k + 1], a[r, k + 1] = _advance(p[r, k], v[r, k], a[r, k], d, jk)
+            k += 1
+        j[r, 3] = 0.0
+        if abs(a[r, 3]) < 1e-9:
+            a[r, 3] = 0.0
+    return t, p, v, a, j
 
 
 def rest_to_rest_phases(
@@ -600,10 +689,69 @@ def stopping_distance_along(
     From ``(v, 0)`` it is ``v T / 2`` (mean speed ``v / 2`` over the symmetric S-curve of
     length ``T = 2 sqrt(v / j)``, or ``v / a + a / j`` in three phases).
     """
-    seg = velocity_change_segments(
-        0.0, float(speed_mps), float(accel_mps2), 0.0, limits=AxisLimits(j_max=j_max, a_max=a_stop)
-    )
-    return float(seg.p[-1])
+    return float(stop_distance_nb(float(speed_mps), float(accel_mps2), float(j_max), float(a_stop)))
+
+
+@njit(cache=True)
+def linspace_np(start: float, stop: float, num: int) -> np.ndarray:
+    """``np.linspace(start, stop, num)``, compiled with numpy's operations in its order.
+
+    ``k * step + start`` with ``step = (stop - start) / (num - 1)`` (``k / div * delta``
+    when the step underflows to 0), the last point set to ``stop``; numba's own
+    linspace rounds differently, and the arc-length table must not.
+    """
+    y = np.empty(num)
+    div = num - 1
+    delta = stop - start
+    if div > 0:
+        step = delta / div
+        for k in range(num):
+            y[k] = (k / div) * delta if step == 0.0 else k * step
+    else:
+        for k in range(num):
+            y[k] = k * delta
+    for k in range(num):
+        y[k] += start
+    if num > 1:
+        y[num - 1] = stop
+    return y
+
+
+@njit(cache=True)
+def _arc_table(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    sig0: float,
+    span: float,
+    dist: float,
+    n: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length (m) along a primitive ((1, 3, S) segments) at n times from ``sig0``, s.
+
+    Over ``span`` s, doubled (at most five times) until the table covers ``dist`` m:
+    ``(arc (n,), sigma (n,))``, the chord sums of :meth:`PathStop.along`.
+    """
+    arc = np.zeros(n)
+    sig = np.empty(n)
+    pts = np.empty((n, 3))
+    for _ in range(6):  # tabulate until the table covers the stopping distance
+        y = linspace_np(0.0, span, n)
+        for k in range(n):
+            sig[k] = sig0 + y[k]
+            for i in range(3):
+                pts[k, i] = _axis_at(t, p, v, a, j, 0, i, sig[k])[0]
+        for k in range(1, n):
+            dx = pts[k, 0] - pts[k - 1, 0]
+            dy = pts[k, 1] - pts[k - 1, 1]
+            dz = pts[k, 2] - pts[k - 1, 2]
+            arc[k] = arc[k - 1] + math.sqrt(dx * dx + dy * dy + dz * dz)
+        if arc[n - 1] >= dist:
+            break
+        span *= 2.0
+    return arc, sig
 
 
 _ARC_TABLE = 1025
@@ -663,22 +811,16 @@ class PathStop:
         prof = velocity_change_segments(
             0.0, u0, a_t0, 0.0, limits=AxisLimits(j_max=j_max, a_max=a_stop)
         )
-        rows = Segments(
-            *(np.repeat(x[None, :], 3, axis=0) for x in (prof.t, prof.p, prof.v, prof.a, prof.j))
-        )
+        stacked = np.stack([prof.t, prof.p, prof.v, prof.a, prof.j])
+        rows = Segments(*np.repeat(stacked[:, None, :], 3, axis=1))
         dist = float(prof.p[-1])
         sig0 = t0_s - base.t0_s
         span = 2.0 * dist / max(u0, 0.5) + 0.1
         seg = base.segments
-        one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
-        cand = np.zeros(_ARC_TABLE, dtype=np.int64)
-        for _ in range(6):  # tabulate until the table covers the stopping distance
-            sig = sig0 + np.linspace(0.0, span, _ARC_TABLE)
-            pts = positions_at(one.t, one.p, one.v, one.a, one.j, cand, sig)
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-            if arc[-1] >= dist:
-                break
-            span *= 2.0
+        arc, sig = _arc_table(
+            seg.t[None], seg.p[None], seg.v[None], seg.a[None], seg.j[None], sig0, span, dist,
+            _ARC_TABLE,
+        )  # fmt: skip
         return cls(float(t0_s), base, rows, arc, sig)
 
     @property
