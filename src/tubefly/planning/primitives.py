@@ -754,6 +754,39 @@ def _arc_table(
     return arc, sig
 
 
+@njit(cache=True)
+def _stop_along(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    sig0: float,
+    u0: float,
+    a_t0: float,
+    j_max: float,
+    a_stop: float,
+    n: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces of :meth:`PathStop.along`: speed rows (5, 3, 4), arc table, sigmas.
+
+    The path speed from ``(u0, a_t0)`` to rest (R-TIP's velocity change, repeated on the
+    three rows of a profile), and :func:`_arc_table` over a span of twice the stopping
+    distance at the start speed (at least 0.5 m/s) plus 0.1 s.
+    """
+    prof = velocity_change_flat(
+        np.zeros(1), np.full(1, u0), np.full(1, a_t0), np.zeros(1), 1, j_max, a_stop, -1.0, 0.0
+    )
+    rows = np.empty((5, 3, 4))
+    for f in range(5):
+        for r in range(3):
+            rows[f, r, :] = prof[f][0, :]
+    dist = prof[1][0, 3]
+    span = 2.0 * dist / max(u0, 0.5) + 0.1
+    arc, sig = _arc_table(t, p, v, a, j, sig0, span, dist, n)
+    return rows, arc, sig
+
+
 _ARC_TABLE = 1025
 """Points of the arc-length table of a :class:`PathStop` (its path parameter is
 interpolated from it: 1025 keeps the reference consistent with its derivatives to
@@ -808,20 +841,12 @@ class PathStop:
         st = base.state(t0_s)
         u0 = float(np.linalg.norm(st[1]))
         a_t0 = float(st[1] @ st[2]) / u0 if u0 > 1e-9 else 0.0
-        prof = velocity_change_segments(
-            0.0, u0, a_t0, 0.0, limits=AxisLimits(j_max=j_max, a_max=a_stop)
-        )
-        stacked = np.stack([prof.t, prof.p, prof.v, prof.a, prof.j])
-        rows = Segments(*np.repeat(stacked[:, None, :], 3, axis=1))
-        dist = float(prof.p[-1])
-        sig0 = t0_s - base.t0_s
-        span = 2.0 * dist / max(u0, 0.5) + 0.1
         seg = base.segments
-        arc, sig = _arc_table(
-            seg.t[None], seg.p[None], seg.v[None], seg.a[None], seg.j[None], sig0, span, dist,
-            _ARC_TABLE,
+        rows, arc, sig = _stop_along(
+            seg.t[None], seg.p[None], seg.v[None], seg.a[None], seg.j[None], t0_s - base.t0_s,
+            u0, a_t0, float(j_max), float(a_stop), _ARC_TABLE,
         )  # fmt: skip
-        return cls(float(t0_s), base, rows, arc, sig)
+        return cls(float(t0_s), base, Segments(*rows), arc, sig)
 
     @property
     def end_s(self) -> float:
