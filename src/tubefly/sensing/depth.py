@@ -37,9 +37,11 @@ point by e.
 
 Speed: per frame, the poles that can be seen are gathered once from the world's pole grid
 (horizontal distance below the longest ray plus the pole radius, and inside the four
-side planes of the view frustum), sorted by distance, and each ray stops at the first
-candidate that cannot beat its nearest hit. One noisy 64 x 48 frame of world 1, point
-cloud included, takes about 0.1 ms on one core (``benchmarks/bench_perception.py``).
+side planes of the view frustum), sorted by distance, and binned by the image columns
+(and rows) their bounding boxes project to; each ray tries only its column's poles,
+nearest first, and stops at the first that cannot beat its nearest hit. One noisy
+64 x 48 frame of world 1, point cloud included, takes about 0.09 ms on one core, of
+which the 6144 random draws of its noise take 0.04 ms (``tubefly bench``).
 """
 
 from __future__ import annotations
@@ -223,6 +225,69 @@ def _visible_candidates(
 
 
 @njit(cache=True)
+def _image_bins(
+    poles: np.ndarray,
+    cand: np.ndarray,
+    R_wc: np.ndarray,
+    origin: np.ndarray,
+    focal_px: float,
+    width: int,
+    height: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which image columns and rows each candidate pole can appear in.
+
+    The pole's bounding box (``x +- r``, ``y +- r``, z from 0 to h) projected into the
+    image: its eight corners' pixel coordinates bound the pole's silhouette when all
+    lie in front of the camera (a convex set projects inside the hull of its box's
+    corners), widened by a pixel for rounding; the whole image otherwise. Returns
+    ``(col_start (W + 1,), col_items, rows (n_cand, 2))``: the candidates (as positions
+    in ``cand``, in its order) of each column, CSR, and each one's row range.
+    """
+    n = cand.shape[0]
+    spans = np.empty((n, 4), dtype=np.int64)  # column lo, hi, row lo, hi
+    for q in range(n):
+        pole = poles[cand[q]]
+        umin = vmin = np.inf
+        umax = vmax = -np.inf
+        behind = False
+        for corner in range(8):
+            x = pole[0] + (pole[2] if corner & 1 else -pole[2]) - origin[0]
+            y = pole[1] + (pole[2] if corner & 2 else -pole[2]) - origin[1]
+            z = (pole[3] if corner & 4 else 0.0) - origin[2]
+            cx = R_wc[0, 0] * x + R_wc[1, 0] * y + R_wc[2, 0] * z
+            cy = R_wc[0, 1] * x + R_wc[1, 1] * y + R_wc[2, 1] * z
+            cz = R_wc[0, 2] * x + R_wc[1, 2] * y + R_wc[2, 2] * z
+            if cz <= 1e-6:
+                behind = True
+                break
+            u = focal_px * cx / cz + 0.5 * width
+            v = focal_px * cy / cz + 0.5 * height
+            umin, umax = min(umin, u), max(umax, u)
+            vmin, vmax = min(vmin, v), max(vmax, v)
+        if behind:
+            spans[q, 0], spans[q, 1], spans[q, 2], spans[q, 3] = 0, width - 1, 0, height - 1
+            continue
+        # pixel (i, j) looks through (j + 0.5, i + 0.5): one pixel of slack each side
+        spans[q, 0] = max(math.floor(umin - 0.5) - 1, 0)
+        spans[q, 1] = min(math.floor(umax - 0.5) + 1, width - 1)
+        spans[q, 2] = max(math.floor(vmin - 0.5) - 1, 0)
+        spans[q, 3] = min(math.floor(vmax - 0.5) + 1, height - 1)
+    col_start = np.zeros(width + 1, dtype=np.int64)
+    for q in range(n):
+        for jc in range(spans[q, 0], spans[q, 1] + 1):
+            col_start[jc + 1] += 1
+    for jc in range(width):
+        col_start[jc + 1] += col_start[jc]
+    fill = col_start[:width].copy()
+    col_items = np.empty(col_start[width], dtype=np.int64)
+    for q in range(n):  # in candidate order, so each column keeps the nearest-first order
+        for jc in range(spans[q, 0], spans[q, 1] + 1):
+            col_items[fill[jc]] = q
+            fill[jc] += 1
+    return col_start, col_items, spans[:, 2:].copy()
+
+
+@njit(cache=True)
 def cast_rays_nb(
     poles: np.ndarray,
     grid_f: np.ndarray,
@@ -236,6 +301,9 @@ def cast_rays_nb(
     origin: np.ndarray,
     cos_axis: np.ndarray,
     min_range_m: float,
+    focal_px: float,
+    width: int,
+    height: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact noise-free cast of every pixel ray from the optical centre ``origin``.
 
@@ -245,13 +313,20 @@ def cast_rays_nb(
         grid_i: pole grid sizes (:attr:`WorldGeometry.grid_i`).
         cell_start: pole grid cell offsets (:attr:`WorldGeometry.cell_start`).
         cell_items: pole grid items (:attr:`WorldGeometry.cell_items`).
-        rays_c: (N, 3) unit pixel rays, optical frame.
+        rays_c: (N, 3) unit pixel rays, optical frame, row-major (N = H * W).
         t_max: (N,) longest distance along each ray (z-depth = max range), m.
         planes_c: (4, 3) unit inward normals of the frustum side planes, optical frame.
         R_wc: (3, 3) optical -> world rotation.
         origin: (3,) optical centre, m, world frame.
         cos_axis: (N,) cosine of each ray to the optical axis (z-depth = t cos).
         min_range_m: minimum z-depth of a return, m.
+        focal_px: focal length, px.
+        width: image columns W.
+        height: image rows H.
+
+    Each ray tries only the candidate poles whose projected box covers its pixel
+    (:func:`_image_bins`), nearest first, and stops at the first that cannot beat its
+    nearest hit: the same hits as trying them all in that order.
 
     Returns:
         ``(t, hit)``: (N,) distance along each ray to its first surface, m (NaN if none),
@@ -272,36 +347,50 @@ def cast_rays_nb(
     cand, key = _visible_candidates(
         poles, grid_f, grid_i, cell_start, cell_items, origin, planes_w, max_ray
     )
-    n_cand = cand.shape[0]
+    col_start, col_items, rows = _image_bins(poles, cand, R_wc, origin, focal_px, width, height)
     ox, oy, oz = origin[0], origin[1], origin[2]
     t_out = np.empty(n_rays)
     hit_out = np.empty(n_rays, dtype=np.int64)
+    d = np.empty((n_rays, 3))
+    # first the rays in the world and their ground returns, in a loop of their own (it
+    # compiles to vector code), then the poles of each ray's column
     for p in range(n_rays):
         rx, ry, rz = rays_c[p, 0], rays_c[p, 1], rays_c[p, 2]
         dx = R_wc[0, 0] * rx + R_wc[0, 1] * ry + R_wc[0, 2] * rz
         dy = R_wc[1, 0] * rx + R_wc[1, 1] * ry + R_wc[1, 2] * rz
         dz = R_wc[2, 0] * rx + R_wc[2, 1] * ry + R_wc[2, 2] * rz
-        best = t_max[p]
-        hit = -2
-        if dz < 0.0 and oz >= 0.0:
-            tg = -oz / dz
-            if tg < best:
-                best = tg
-                hit = -1
-        for q in range(n_cand):
-            if key[q] >= best:
-                break
-            j = cand[q]
-            t = _ray_pole(ox, oy, oz, dx, dy, dz, poles[j])
-            if t < best:
-                best = t
-                hit = j
-        if hit == -2 or best * cos_axis[p] < min_range_m:
-            t_out[p] = math.nan
-            hit_out[p] = -2
-        else:
+        d[p, 0], d[p, 1], d[p, 2] = dx, dy, dz
+        down = dz < 0.0 and oz >= 0.0
+        tg = -oz / dz if down else np.inf
+        ground = down and tg < t_max[p]
+        t_out[p] = tg if ground else t_max[p]
+        hit_out[p] = -1 if ground else -2
+    for row in range(height):
+        for col in range(width):
+            k0, k1 = col_start[col], col_start[col + 1]
+            if k0 == k1:
+                continue
+            p = row * width + col
+            best = t_out[p]
+            hit = hit_out[p]
+            dx, dy, dz = d[p, 0], d[p, 1], d[p, 2]
+            for k in range(k0, k1):
+                q = col_items[k]
+                if key[q] >= best:
+                    break
+                if row < rows[q, 0] or row > rows[q, 1]:
+                    continue
+                j = cand[q]
+                t = _ray_pole(ox, oy, oz, dx, dy, dz, poles[j])
+                if t < best:
+                    best = t
+                    hit = j
             t_out[p] = best
             hit_out[p] = hit
+    for p in range(n_rays):
+        if hit_out[p] == -2 or t_out[p] * cos_axis[p] < min_range_m:
+            t_out[p] = math.nan
+            hit_out[p] = -2
     return t_out, hit_out
 
 
@@ -443,6 +532,9 @@ class DepthCamera:
             origin,
             self.cos_axis,
             self.config.min_range_m,
+            self.focal_px,
+            self.width,
+            self.height,
         )
         return t, hit
 
