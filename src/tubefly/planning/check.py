@@ -507,7 +507,8 @@ def _check_grid(
     ga, gb = grids
     ub2 = ub * ub
     fq = np.zeros(qc.shape[0])
-    m, n_pieces, rounds, n_queries = 0, 0, 0, 0
+    # typed counters (a literal 0 would compile _trace_round a second time)
+    m, n_pieces, rounds, n_queries = np.int64(0), np.int64(0), 0, 0
     while True:
         n_pieces, m = _trace_round(
             qc, qi, fq, m, ff, sf, bf, tf, sel, n_s, fail, pieces, n_pieces, spare, win,

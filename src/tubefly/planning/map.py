@@ -209,6 +209,27 @@ def seen_point(
 
 
 @njit(cache=True)
+def _key_order(keys: np.ndarray) -> np.ndarray:
+    """Indices that sort distinct ``keys`` (a Shell sort: a small kernel to compile)."""
+    n = keys.shape[0]
+    order = np.arange(n)
+    gap = 1
+    while gap < n // 3:
+        gap = 3 * gap + 1
+    while gap > 0:
+        for i in range(gap, n):
+            o = order[i]
+            k = keys[o]
+            j = i
+            while j >= gap and keys[order[j - gap]] > k:
+                order[j] = order[j - gap]
+                j -= gap
+            order[j] = o
+        gap //= 3
+    return order
+
+
+@njit(cache=True)
 def _take_cloud(
     points: np.ndarray,
     voxel_m: float,
@@ -243,7 +264,7 @@ def _take_cloud(
             new_key[m] = key
             m += 1
         k += 1
-    order = np.argsort(new_key[:m])
+    order = _key_order(new_key[:m])
     finite = finite[:k].copy()
     new_pts = finite[new_idx[:m][order]]
     cells, cols, boxes, used, pts, nxt, meta = newest

@@ -36,13 +36,13 @@ _SLACK_M = 1e-9
 ``floor(x / cell)``; a cell too many costs a probe, never a wrong answer)."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def pack_cell(ix: int, iy: int, iz: int) -> int:
     """One non-negative int64 for the integer cell ``(ix, iy, iz)`` (21 bits an axis)."""
     return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _slot(key: int, bits: int) -> int:
     """Home slot of ``key`` in a table of ``2**bits`` slots (Fibonacci hashing)."""
     return np.int64((np.uint64(key) * _GOLDEN) >> np.uint64(64 - bits))
@@ -112,7 +112,7 @@ class VoxelSet:
 
 
 # ---------------------------------------------------------------------- point grid
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _find(table: np.ndarray, key: int, bits: int) -> int:
     """Slot of ``key`` in column 0 of ``table``, or the empty slot where it would go."""
     mask = (1 << bits) - 1
@@ -122,7 +122,7 @@ def _find(table: np.ndarray, key: int, bits: int) -> int:
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _grow_box(
     boxes: np.ndarray, s: int, at: int, x: float, y: float, z: float, fresh: bool
 ) -> None:
@@ -139,7 +139,7 @@ def _grow_box(
         boxes[s, at + 5] = max(boxes[s, at + 5], z)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _box_sq(boxes: np.ndarray, s: int, at: int, qx: float, qy: float, qz: float) -> float:
     """Squared distance from q to the box ``boxes[s, at:at + 6]``, computed like a point's.
 
@@ -227,7 +227,7 @@ def grid_clear(cells: np.ndarray, cols: np.ndarray, used: np.ndarray, meta: np.n
     meta[3] = 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _scan(
     i: int, qx: float, qy: float, qz: float, best2: float, pts: np.ndarray, nxt: np.ndarray
 ) -> float:
@@ -322,7 +322,7 @@ def nearest_sq(
     return best2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def capped_distance(best2: float, ub: float) -> float:
     """The capped distance from a least squared distance found below ``ub**2``, m."""
     if best2 < ub * ub:

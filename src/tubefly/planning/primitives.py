@@ -258,7 +258,7 @@ class Segments:
         return np.abs(self.a).max(-1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _advance(p: float, v: float, a: float, d: float, jk: float) -> tuple[float, float, float]:
     """State ``(p, v, a)`` after ``d`` s at constant jerk ``jk`` (the cubic's increments)."""
     return (
@@ -403,7 +403,7 @@ def positions_speeds_at(
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _axis_at(
     t: np.ndarray,
     p: np.ndarray,
@@ -775,7 +775,15 @@ def _stop_along(
     distance at the start speed (at least 0.5 m/s) plus 0.1 s.
     """
     prof = velocity_change_flat(
-        np.zeros(1), np.full(1, u0), np.full(1, a_t0), np.zeros(1), 1, j_max, a_stop, -1.0, 0.0
+        np.zeros(1),
+        np.full(1, u0),
+        np.full(1, a_t0),
+        np.zeros(1),
+        np.int64(1),
+        j_max,
+        a_stop,
+        -1.0,
+        0.0,
     )
     rows = np.empty((5, 3, 4))
     for f in range(5):

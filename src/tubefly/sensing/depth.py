@@ -220,8 +220,15 @@ def _visible_candidates(
                 idx[m] = j
                 key[m] = gap
                 m += 1
-    order = np.argsort(key[:m])
-    return idx[:m][order], key[:m][order]
+    # nearest first: an insertion sort (a few dozen poles; a small kernel to compile)
+    for i in range(1, m):
+        k, j_i = key[i], idx[i]
+        j = i
+        while j > 0 and key[j - 1] > k:
+            key[j], idx[j] = key[j - 1], idx[j - 1]
+            j -= 1
+        key[j], idx[j] = k, j_i
+    return idx[:m].copy(), key[:m].copy()
 
 
 @njit(cache=True)
