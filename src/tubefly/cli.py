@@ -1,22 +1,83 @@
-"""The ``tubefly`` command."""
+"""The ``tubefly`` command.
+
+Imports stay lazy: each command imports what it runs when it runs (``tubefly --help``
+and ``import tubefly.cli`` load click and nothing of the simulator), and the commands
+defined in other modules are imported only when invoked (:class:`_LazyGroup`).
+"""
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-from rich.console import Console
-from rich.table import Table
 
-from tubefly.config import check_out_dir
 from tubefly.errors import refuse_bad_input
 
-_err = Console(stderr=True)
+if TYPE_CHECKING:
+    from rich.console import Console
+
+_LAZY_COMMANDS: dict[str, tuple[str, str, str]] = {
+    "world": (
+        "tubefly.commands.world",
+        "world",
+        "Describe SCENARIO (world1, world2 or a world file): poles and bounds per section.",
+    ),
+    "sweep": (
+        "tubefly.experiments.sweeps.commands",
+        "sweep",
+        "Fly every flight of the sweep SPEC (TOML) into --out, skipping those already done.",
+    ),
+    "sweep-report": (
+        "tubefly.experiments.sweeps.commands",
+        "sweep_report",
+        "Success and collision rates per cell of the sweep in OUT (report.md and plots).",
+    ),
+}
+"""Commands defined elsewhere: name -> (module, attribute, the first line of its help)."""
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _LazyGroup(click.Group):
+    """A group whose commands from other modules are imported only when one is invoked.
+
+    The listing of ``--help`` shows their help from :data:`_LAZY_COMMANDS` (a test keeps
+    it equal to the commands' own).
+    """
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted([*super().list_commands(ctx), *_LAZY_COMMANDS])
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in _LAZY_COMMANDS and cmd_name not in self.commands:
+            module, attr, _ = _LAZY_COMMANDS[cmd_name]
+            self.add_command(getattr(importlib.import_module(module), attr), cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = []
+        names = self.list_commands(ctx)
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        for name in names:
+            if name in _LAZY_COMMANDS and name not in self.commands:
+                rows.append((name, click.Command(name, help=_LAZY_COMMANDS[name][2])))
+            else:
+                cmd = self.get_command(ctx, name)
+                if cmd is not None and not cmd.hidden:
+                    rows.append((name, cmd))
+        with formatter.section("Commands"):
+            formatter.write_dl([(n, c.get_short_help_str(limit)) for n, c in rows])
+
+
+def _err() -> Console:
+    """A rich console on stderr (rich imported on first use)."""
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="tubefly")
 def main() -> None:
     """Robust quadrotor navigation in simulation (CASC + tube-aware planning)."""
@@ -24,6 +85,9 @@ def main() -> None:
 
 def print_summary(summary: dict[str, Any], title: str) -> None:
     """The summary as a two-column rich table."""
+    from rich.console import Console
+    from rich.table import Table
+
     table = Table(title=title, show_header=False)
     for key, value in summary.items():
         table.add_row(key, json.dumps(value) if not isinstance(value, str) else value)
@@ -58,6 +122,7 @@ def fly(
     no_recording: bool,
 ) -> None:
     """Fly SCENARIO (a shipped name such as ``hover``, or a TOML path)."""
+    from tubefly.config import check_out_dir
     from tubefly.sim.loop import fly as fly_scenario
     from tubefly.sim.scenario import load_scenario
 
@@ -89,7 +154,7 @@ def fly(
             record_flight(result.log, sc, out, events=result.events)
             wrote = "log.parquet, summary.json, flight.rrd and figures"
         elif not no_recording:
-            _err.print("flight.rrd not written: pip install 'tubefly[viz]'")
+            _err().print("flight.rrd not written: pip install 'tubefly[viz]'")
     if as_json:
         click.echo(json.dumps(result.summary))
     else:
@@ -134,6 +199,9 @@ def replay(directory: Path, web: bool, web_port: int) -> None:
 @click.option("--repeats", type=click.IntRange(min=10), default=200, show_default=True)
 def bench(as_json: bool, repeats: int) -> None:
     """Per-component timings (medians, microseconds) and whole-flight speed."""
+    from rich.console import Console
+    from rich.table import Table
+
     from tubefly.bench import run_all
 
     results = run_all(repeats=repeats)
@@ -169,18 +237,20 @@ def reproduce(out: Path, quick: bool, seed: int, workers: int) -> None:
     """Re-run the paper's experiments (Section VIII-A): figures, tables, report.html."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
+    from tubefly.config import check_out_dir
     from tubefly.experiments.reproduce import markdown_table, paper_runs
     from tubefly.experiments.reproduce import reproduce as run_reproduction
 
     check_out_dir(out)
-    _err.print(f"tubefly reproduce: seed {seed}{', quick' if quick else ''} -> {out}")
+    err = _err()
+    err.print(f"tubefly reproduce: seed {seed}{', quick' if quick else ''} -> {out}")
     total = len(paper_runs(seed, quick))
     with Progress(
         "[progress.description]{task.description}",
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        console=_err,
+        console=err,
         transient=False,
     ) as bar:
         task = bar.add_task("flights", total=total)
@@ -193,17 +263,6 @@ def reproduce(out: Path, quick: bool, seed: int, workers: int) -> None:
     click.echo(markdown_table(rows))
     click.echo(f"wrote results.json, results.md, figures and report.html to {out}")
 
-
-def _register_subcommands() -> None:
-    from tubefly.commands.world import world
-    from tubefly.experiments.sweeps.commands import sweep, sweep_report
-
-    main.add_command(world)
-    main.add_command(sweep)
-    main.add_command(sweep_report)
-
-
-_register_subcommands()
 
 if __name__ == "__main__":
     main()
