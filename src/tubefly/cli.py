@@ -197,14 +197,19 @@ def replay(directory: Path, web: bool, web_port: int) -> None:
 @main.command()
 @click.option("--json", "as_json", is_flag=True, help="print only a JSON object on stdout")
 @click.option("--repeats", type=click.IntRange(min=10), default=200, show_default=True)
-def bench(as_json: bool, repeats: int) -> None:
+@click.option(
+    "--no-cold",
+    is_flag=True,
+    help="skip the first flight with an empty compile cache (about a minute)",
+)
+def bench(as_json: bool, repeats: int, no_cold: bool) -> None:
     """Per-component timings (medians, microseconds) and whole-flight speed."""
     from rich.console import Console
     from rich.table import Table
 
     from tubefly.bench import run_all
 
-    results = run_all(repeats=repeats)
+    results = run_all(repeats=repeats, cold=not no_cold)
     if as_json:
         click.echo(json.dumps(results))
         return

@@ -76,7 +76,8 @@ def test_unknown_controller_on_the_command_line_is_refused() -> None:
 
 
 def test_bench_json_reports_the_plant_step() -> None:
-    res = tubefly("bench", "--json", "--repeats", "20")
+    res = tubefly("bench", "--json", "--repeats", "20", "--no-cold")
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["plant_step_us"] > 0 and out["controller_step_casc_us"] > 0
+    assert out["flight_world1_rtf"] > 0 and out["import_s"] > 0 and "cold_start_s" not in out
