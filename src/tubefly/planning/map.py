@@ -244,8 +244,10 @@ def _take_cloud(
     Each finite point's voxel (``floor(x / voxel_m)`` per axis) is inserted into the set
     ``table``; the first point of each new voxel is new. The finite points fill the
     ``newest`` grid (emptied first), the new ones join the ``kept`` grid (both with room
-    already). Returns ``(finite (k, 3), new (m, 3), their voxel keys (m,))``, the new
-    ones in the order of their keys (the order of the ``np.unique`` this replaces).
+    already, until their tables are half full). Returns ``(finite (k, 3), new (m, 3),
+    their voxel keys (m,), rows of finite in the newest grid, rows of new in the kept
+    one)``, the new ones in the order of their keys (that of the ``np.unique`` this
+    replaces).
     """
     n = points.shape[0]
     finite = np.empty((n, 3))
@@ -269,9 +271,10 @@ def _take_cloud(
     new_pts = finite[new_idx[:m][order]]
     cells, cols, boxes, used, pts, nxt, meta = newest
     grid_clear(cells, cols, used, meta)
-    grid_insert(cells, cols, boxes, used, pts, nxt, meta, finite, inv_cell)
-    grid_insert(*kept, new_pts, inv_cell)
-    return finite, new_pts, new_key[:m][order]
+    zero = np.int64(0)  # (a literal 0 would compile grid_insert a second time)
+    done_newest = grid_insert(cells, cols, boxes, used, pts, nxt, meta, finite, zero, inv_cell)
+    done_kept = grid_insert(*kept, new_pts, zero, inv_cell)
+    return finite, new_pts, new_key[:m][order], done_newest, done_kept
 
 
 @njit(cache=True)
@@ -294,7 +297,7 @@ GRID_CELL_M = 0.5
 """Cell of the map's point grids, m (assumed; queries at 0.35-0.7 m cost about the same,
 0.25 m and 1 m twice as much, on pole clouds with the check's bounds of about 1 m)."""
 
-_EMPTY_GRID = PointGrid(GRID_CELL_M, capacity=16, bits=4)
+_EMPTY_GRID = PointGrid(GRID_CELL_M, capacity=16, bits=2)
 """A grid without points (the kept map of :class:`_NewestOnly`)."""
 
 
@@ -374,7 +377,7 @@ class PlannerMap:
         self._fresh_keys: list[np.ndarray] = []
         self._voxels = VoxelSet()
         self._grid = PointGrid(GRID_CELL_M)  # every kept point
-        self.newest_grid = PointGrid(GRID_CELL_M, bits=13)  # the newest cloud's points
+        self.newest_grid = PointGrid(GRID_CELL_M)  # the newest cloud's points
         self._newest_pts: np.ndarray | None = None
         self._newest_pose: tuple[float, np.ndarray | None, float | None] = (0.0, None, None)
         self._newest_cloud: StoredCloud | None = None  # built on demand (tests, plots)
@@ -413,10 +416,14 @@ class PlannerMap:
         self.newest_grid.clear()
         self.newest_grid.reserve(n)
         self._grid.reserve(n)
-        finite, new_pts, new_keys = _take_cloud(
+        finite, new_pts, new_keys, done_newest, done_kept = _take_cloud(
             pts, self.voxel_m, self._voxels.table, self._voxels.bits, self.newest_grid.arrays,
             self._grid.arrays, 1.0 / GRID_CELL_M,
         )  # fmt: skip
+        if done_newest < len(finite):  # the grids' tables filled up: grow them, go on
+            self.newest_grid.insert(finite, done_newest)
+        if done_kept < len(new_pts):
+            self._grid.insert(new_pts, done_kept)
         self._voxels.size += len(new_keys)
         self._newest_pts = finite
         self._newest_pose = (float(stamp_s), origin_m, yaw_rad)

@@ -162,20 +162,27 @@ def grid_insert(
     nxt: np.ndarray,
     meta: np.ndarray,
     new: np.ndarray,
+    start: int,
     inv_cell: float,
-) -> None:
-    """Append the rows of ``new`` (m, 3) to the grid (capacity and tables already fit).
+) -> int:
+    """Append the rows of ``new`` (m, 3) from ``start`` on to the grid (capacity fits).
 
     ``cells`` (T, 2): cell key and first point; ``cols`` (T, 3): column (x, y) key and
     the lowest and highest occupied z index; ``boxes`` (T, 12): the tight box of the
     points of the cell in that slot (0-5) and of the column in that slot (6-11); ``used``
     (T, 2): the occupied slots of each; ``meta`` = (points, cells, table bits, columns).
+    Stops before a row once the tables are half full (the caller doubles them, then
+    goes on); returns the first row not inserted (m when all were).
     """
     bits = meta[2]
+    half = 1 << (bits - 1)
     n = meta[0]
     key = ckey = _EMPTY
     s = c = 0
-    for r in range(new.shape[0]):
+    for r in range(start, new.shape[0]):
+        if meta[1] >= half or meta[3] >= half:
+            meta[0] = n
+            return r
         x, y, z = new[r, 0], new[r, 1], new[r, 2]
         ix = math.floor(x * inv_cell)
         iy = math.floor(y * inv_cell)
@@ -213,6 +220,7 @@ def grid_insert(
             cols[c, 2] = max(cols[c, 2], iz)
         _grow_box(boxes, c, 6, x, y, z, fresh)
     meta[0] = n
+    return new.shape[0]
 
 
 @njit(cache=True)
@@ -245,6 +253,37 @@ def _scan(
 
 
 @njit(cache=True)
+def _scan_column(
+    ix: int,
+    iy: int,
+    zlo: int,
+    zhi: int,
+    izq: int,
+    qx: float,
+    qy: float,
+    qz: float,
+    best2: float,
+    cells: np.ndarray,
+    boxes: np.ndarray,
+    pts: np.ndarray,
+    nxt: np.ndarray,
+    bits: int,
+) -> float:
+    """:func:`nearest_sq` over the cells ``zlo..zhi`` of column (ix, iy), outward from izq."""
+    zs = min(max(izq, zlo), zhi)
+    for k in range(2 * (zhi - zlo) + 1):
+        # outward from q's height: zs, zs - 1, zs + 1, zs - 2, ...
+        iz = zs - (k + 1) // 2 if k % 2 else zs + k // 2
+        if iz < zlo or iz > zhi:
+            continue
+        s = _find(cells, pack_cell(ix, iy, iz), bits)
+        if cells[s, 0] == _EMPTY or _box_sq(boxes, s, 0, qx, qy, qz) >= best2:
+            continue
+        best2 = _scan(cells[s, 1], qx, qy, qz, best2, pts, nxt)
+    return best2
+
+
+@njit(cache=True)
 def nearest_sq(
     qx: float,
     qy: float,
@@ -262,10 +301,10 @@ def nearest_sq(
     """Least squared distance from q to a grid point that is below ``best2`` (m^2).
 
     Returns ``best2`` when no point is closer. Visits the columns that meet the ball of
-    radius ``sqrt(best2)`` around q in rings around q's own, and in each the cells
-    outward from q's height (every occupied cell when the ball spans more columns than
-    are occupied), skipping every column and cell whose points' box is no closer than
-    the best so far: so a near point found first prunes the rest.
+    radius ``sqrt(best2)`` around q in rings around q's own (every occupied column when
+    the ball spans many more columns than are occupied), and in each the cells outward from
+    q's height, skipping every column and cell whose points' box is no closer than the
+    best so far: so a near point found first prunes the rest.
     """
     if meta[0] == 0:
         return best2
@@ -276,15 +315,29 @@ def nearest_sq(
     ix1 = np.floor((qx + r) * inv)
     iy0 = np.floor((qy - r) * inv)
     iy1 = np.floor((qy + r) * inv)
-    if not (ix1 - ix0 + 1.0) * (iy1 - iy0 + 1.0) <= meta[3]:
-        # a wide (or unbounded) ball: every occupied cell
-        for k in range(meta[1]):
-            s = used[k, 0]
-            if _box_sq(boxes, s, 0, qx, qy, qz) < best2:
-                best2 = _scan(cells[s, 1], qx, qy, qz, best2, pts, nxt)
+    z0f = np.floor((qz - r) * inv)
+    z1f = np.floor((qz + r) * inv)
+    if not (ix1 - ix0 + 1.0) * (iy1 - iy0 + 1.0) <= 16 * meta[3] + 256:
+        # a ball so wide (or unbounded) that most of its columns would be empty probes:
+        # every occupied column instead (rings visit the nearest first, so prune more)
+        for k in range(meta[3]):
+            c = used[k, 1]
+            if _box_sq(boxes, c, 6, qx, qy, qz) >= best2:
+                continue
+            key = cols[c, 0]
+            ix = (key >> 42) - _OFFSET
+            iy = ((key >> 21) & ((1 << 21) - 1)) - _OFFSET
+            zlo, zhi = cols[c, 1], cols[c, 2]
+            if z0f > zlo:  # a finite ball: only the cells it meets
+                zlo = int(z0f)
+            if z1f < zhi:
+                zhi = int(z1f)
+            izq = min(max(math.floor(qz * inv), zlo), zhi) if zlo <= zhi else zlo
+            best2 = _scan_column(
+                ix, iy, zlo, zhi, izq, qx, qy, qz, best2, cells, boxes, pts, nxt, bits
+            )
         return best2
-    iz0 = int(np.floor((qz - r) * inv))
-    iz1 = int(np.floor((qz + r) * inv))
+    iz0, iz1 = int(z0f), int(z1f)
     jx0, jx1, jy0, jy1 = int(ix0), int(ix1), int(iy0), int(iy1)
     ixq = min(max(math.floor(qx * inv), jx0), jx1)
     iyq = min(max(math.floor(qy * inv), jy0), jy1)
@@ -307,18 +360,10 @@ def nearest_sq(
                 c = _find(cols, pack_cell(ix, iy, 0), bits)
                 if cols[c, 0] == _EMPTY or _box_sq(boxes, c, 6, qx, qy, qz) >= best2:
                     continue
-                z0 = max(iz0, cols[c, 1])
-                z1 = min(iz1, cols[c, 2])
-                zs = min(max(izq, z0), z1)
-                for k in range(2 * (z1 - z0) + 1):
-                    # outward from q's height: zs, zs - 1, zs + 1, zs - 2, ...
-                    iz = zs - (k + 1) // 2 if k % 2 else zs + k // 2
-                    if iz < z0 or iz > z1:
-                        continue
-                    s = _find(cells, pack_cell(ix, iy, iz), bits)
-                    if cells[s, 0] == _EMPTY or _box_sq(boxes, s, 0, qx, qy, qz) >= best2:
-                        continue
-                    best2 = _scan(cells[s, 1], qx, qy, qz, best2, pts, nxt)
+                zlo, zhi = max(iz0, cols[c, 1]), min(iz1, cols[c, 2])
+                best2 = _scan_column(
+                    ix, iy, zlo, zhi, izq, qx, qy, qz, best2, cells, boxes, pts, nxt, bits
+                )
     return best2
 
 
@@ -364,14 +409,14 @@ class PointGrid:
     ``2**20 * cell_m`` of the origin (524 km for 0.5 m cells).
     """
 
-    def __init__(self, cell_m: float = 0.5, capacity: int = 4096, bits: int = 10) -> None:
+    def __init__(self, cell_m: float = 0.5, capacity: int = 4096, bits: int = 8) -> None:
         if not cell_m > 0.0:
             raise ValueError("cell_m > 0 is required")
         self.cell_m = float(cell_m)
         self._inv = 1.0 / self.cell_m
         self._pts = np.zeros((max(int(capacity), 16), 3))
         self._nxt = np.zeros(self._pts.shape[0], dtype=np.int64)
-        self._alloc_tables(int(bits))
+        self._alloc_tables(max(int(bits), 2))
 
     def _alloc_tables(self, bits: int) -> None:
         self._cells = np.full((1 << bits, 2), _EMPTY, dtype=np.int64)
@@ -395,20 +440,25 @@ class PointGrid:
         return self._pts[: self.size].copy()
 
     def clear(self) -> None:
-        """Remove every point."""
+        """Remove every point (the tables keep their size)."""
         grid_clear(self._cells, self._cols, self._used, self._meta)
 
-    def insert(self, points: np.ndarray) -> None:
-        """Add ``points`` ((m, 3) m, finite)."""
+    def insert(self, points: np.ndarray, start: int = 0) -> None:
+        """Add the rows of ``points`` ((m, 3) m, finite) from ``start`` on.
+
+        The tables double whenever they are half full: their size follows the cells
+        occupied, so that they stay in the processor's caches.
+        """
         new = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-        if new.shape[0] == 0:
-            return
-        self.reserve(new.shape[0])
-        grid_insert(*self.arrays, new, self._inv)
+        self.reserve(new.shape[0] - start)
+        while start < new.shape[0]:
+            start = grid_insert(*self.arrays, new, start, self._inv)
+            if start < new.shape[0]:
+                self._rehash(int(self._meta[2]) + 1)
 
     def reserve(self, m: int) -> None:
-        """Make room for ``m`` more points (the tables at most half full whatever they are)."""
-        n, cells, bits = (int(x) for x in self._meta[:3])
+        """Make room for ``m`` more points."""
+        n = self.size
         if n + m > self._pts.shape[0]:
             cap = self._pts.shape[0]
             while cap < n + m:
@@ -417,17 +467,12 @@ class PointGrid:
             pts[:n] = self._pts[:n]
             self._pts = pts
             self._nxt = np.zeros(cap, dtype=np.int64)
-            self._rehash(bits)  # relinks the points
-        if 2 * (cells + m) > (1 << bits):
-            while 2 * (cells + m) > (1 << bits):
-                bits += 1
-            self._rehash(bits)
+            self._rehash(int(self._meta[2]))  # relinks the points
 
     def _rehash(self, bits: int) -> None:
         old = self._pts[: self.size].copy()
         self._alloc_tables(bits)
-        if len(old):
-            grid_insert(*self.arrays, old, self._inv)
+        self.insert(old)
 
     def distance(self, query: np.ndarray, upper_bound_m: float = np.inf) -> np.ndarray:
         """Capped distance of each query point ((m, 3) m) to the nearest point, (m,) m."""
