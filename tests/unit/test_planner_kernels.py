@@ -319,6 +319,45 @@ def test_grid_points_on_cell_boundaries_and_exact_hits() -> None:
         np.testing.assert_array_equal(grid.distance(q, ub), reference_distance(lattice, q, ub))
 
 
+def test_grid_after_removals_is_the_k_d_tree_of_what_is_left() -> None:
+    rng = np.random.default_rng(9)
+    pts = pole_cloud(rng)
+    chunks = np.array_split(pts[rng.permutation(len(pts))], 12)
+    grid = PointGrid(0.5, capacity=16, bits=2)
+    left = list(range(12))
+    q = np.column_stack(
+        [rng.uniform(-2, 14, 2000), rng.uniform(-7, 7, 2000), rng.uniform(-0.5, 3.5, 2000)]
+    )
+    for c in chunks:
+        grid.insert(c)
+    for gone in rng.permutation(12)[:9]:  # chunks forgotten one by one, some re-added
+        grid.remove(chunks[gone])
+        left.remove(int(gone))
+        if gone % 3 == 0:
+            grid.insert(chunks[gone])
+            left.append(int(gone))
+        kept = np.vstack([chunks[k] for k in left])
+        assert grid.size == len(kept)
+        np.testing.assert_array_equal(grid.distance(q, 1.2), reference_distance(kept, q, 1.2))
+
+
+def test_voxel_set_after_removals_is_the_set_of_what_is_left() -> None:
+    rng = np.random.default_rng(10)
+    keys = np.unique(rng.integers(0, 1 << 62, 6000))
+    s = VoxelSet(bits=4)
+    s.reserve(len(keys))
+    from tubefly.planning.pointgrid import set_insert
+
+    for k in keys:
+        set_insert(s.table, int(k), s.bits)
+    s.size = len(keys)
+    gone = rng.choice(keys, 3000, replace=False)
+    s.remove(np.concatenate([gone, gone[:10]]))  # twice: the second time absent
+    assert s.size == len(keys) - 3000
+    left = set(keys.tolist()) - set(gone.tolist())
+    assert all(int(k) in s for k in left) and not any(int(k) in s for k in gone)
+
+
 def test_voxel_set_holds_what_was_inserted() -> None:
     rng = np.random.default_rng(3)
     keys = rng.integers(0, 1 << 62, 5000)

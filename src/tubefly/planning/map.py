@@ -334,7 +334,7 @@ class _NewestOnly:
 
 
 _COMBINE_EVERY = 4
-"""Far chunks are forgotten (and the kept grid rebuilt) every this many chunk periods."""
+"""Far chunks are forgotten every this many chunk periods."""
 
 
 class PlannerMap:
@@ -456,8 +456,8 @@ class PlannerMap:
     def _seal_chunk(self, stamp_s: float) -> None:
         """The points new for a chunk period become a chunk.
 
-        Every ``_COMBINE_EVERY`` periods the chunks now far away are forgotten (and the
-        kept points' grid and voxel set rebuilt without them).
+        Every ``_COMBINE_EVERY`` periods the chunks now far away are forgotten: their
+        points leave the kept points' grid and their voxels the voxel set.
         """
         self._last_chunk_s = float(stamp_s)
         self._seals += 1
@@ -468,14 +468,12 @@ class PlannerMap:
             self._fresh, self._fresh_keys = [], []
         if self._seals >= _COMBINE_EVERY:
             self._seals = 0
-            if self._origin is not None and self._forget_far(self._origin):
-                self._grid.clear()
+            dropped = [] if self._origin is None else self._forget_far(self._origin)
+            for pts, keys, _, _ in dropped:
+                self._grid.remove(pts)
+                self._voxels.remove(keys)
+            if dropped:
                 self._kept_cloud = None
-                if self._chunks:
-                    self._grid.insert(np.concatenate([c[0] for c in self._chunks]))
-                    self._voxels.reset(np.concatenate([c[1] for c in self._chunks]))
-                else:
-                    self._voxels.reset(np.zeros(0, dtype=np.int64))
 
     def _add_view(self, view: DepthView, yaw_rad: float | None) -> None:
         origin = np.asarray(view.origin_m, dtype=float)
@@ -502,17 +500,15 @@ class PlannerMap:
         self._newest_view = slot
         self._n_views = min(max(self._n_views, slot + 1), self.max_views)
 
-    def _forget_far(self, origin: np.ndarray) -> bool:
-        """Drop the chunks whose box is farther than the keep radius; whether any was."""
+    def _forget_far(self, origin: np.ndarray) -> list:
+        """Drop the chunks whose box is farther than the keep radius; returns them."""
         r = self.keep_radius_m
-        kept = []
+        kept, dropped = [], []
         for chunk in self._chunks:
             lo, hi = chunk[2], chunk[3]
             gx = max(lo[0] - origin[0], origin[0] - hi[0], 0.0)
             gy = max(lo[1] - origin[1], origin[1] - hi[1], 0.0)
-            if gx * gx + gy * gy <= r * r:
-                kept.append(chunk)
-        dropped = len(kept) < len(self._chunks)
+            (kept if gx * gx + gy * gy <= r * r else dropped).append(chunk)
         self._chunks = kept
         return dropped
 

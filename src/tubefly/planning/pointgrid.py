@@ -65,6 +65,40 @@ def set_insert(table: np.ndarray, key: int, bits: int) -> bool:
 
 
 @njit(cache=True)
+def set_remove(table: np.ndarray, keys: np.ndarray, bits: int) -> int:
+    """Remove ``keys`` from the open-addressing ``table``; how many were there.
+
+    Backward-shift deletion (linear probing): the keys after a removed one in its run
+    move back into the hole when their home slot allows, so that no probe sequence ever
+    meets a hole before its key; no tombstones.
+    """
+    mask = (1 << bits) - 1
+    removed = 0
+    for r in range(keys.shape[0]):
+        key = keys[r]
+        s = _slot(key, bits)
+        while table[s] != key and table[s] != _EMPTY:
+            s = (s + 1) & mask
+        if table[s] == _EMPTY:
+            continue
+        removed += 1
+        hole = s
+        j = s
+        while True:
+            j = (j + 1) & mask
+            k = table[j]
+            if k == _EMPTY:
+                break
+            home = _slot(k, bits)
+            # k may fill the hole unless its home lies cyclically in (hole, j]
+            if (j > hole and (home <= hole or home > j)) or (j < hole and hole >= home > j):
+                table[hole] = k
+                hole = j
+        table[hole] = _EMPTY
+    return removed
+
+
+@njit(cache=True)
 def _set_rebuild(keys: np.ndarray, bits: int) -> np.ndarray:
     table = np.full(1 << bits, _EMPTY, dtype=np.int64)
     for i in range(keys.shape[0]):
@@ -91,6 +125,11 @@ class VoxelSet:
         keys = self.table[self.table != _EMPTY]
         self.bits = bits
         self.table = _set_rebuild(keys, bits)
+
+    def remove(self, keys: np.ndarray) -> None:
+        """Remove ``keys`` (int64; those absent are ignored)."""
+        keys = np.ascontiguousarray(keys, dtype=np.int64)
+        self.size -= int(set_remove(self.table, keys, self.bits))
 
     def reset(self, keys: np.ndarray) -> None:
         """Make the set hold exactly ``keys`` (distinct, int64)."""
@@ -221,6 +260,63 @@ def grid_insert(
         _grow_box(boxes, c, 6, x, y, z, fresh)
     meta[0] = n
     return new.shape[0]
+
+
+@njit(cache=True)
+def grid_remove(
+    cells: np.ndarray,
+    pts: np.ndarray,
+    nxt: np.ndarray,
+    meta: np.ndarray,
+    gone: np.ndarray,
+    inv_cell: float,
+) -> int:
+    """Unlink the grid's points equal to the rows of ``gone`` (m, 3); how many were.
+
+    Each row is looked for in its own cell's list and the first point with the same
+    coordinates (to the bit) is unlinked; its storage stays until the next rehash, and
+    the boxes stay as they were (still bounds of the points left). The grid must not
+    hold two points with the same coordinates that are not both to go.
+    """
+    bits = meta[2]
+    removed = 0
+    for r in range(gone.shape[0]):
+        x, y, z = gone[r, 0], gone[r, 1], gone[r, 2]
+        key = pack_cell(
+            math.floor(x * inv_cell), math.floor(y * inv_cell), math.floor(z * inv_cell)
+        )
+        s = _find(cells, key, bits)
+        if cells[s, 0] == _EMPTY:
+            continue
+        prev = -1
+        i = cells[s, 1]
+        while i >= 0:
+            if pts[i, 0] == x and pts[i, 1] == y and pts[i, 2] == z:
+                if prev < 0:
+                    cells[s, 1] = nxt[i]
+                else:
+                    nxt[prev] = nxt[i]
+                removed += 1
+                break
+            prev = i
+            i = nxt[i]
+    return removed
+
+
+@njit(cache=True)
+def _live_points(
+    cells: np.ndarray, used: np.ndarray, pts: np.ndarray, nxt: np.ndarray, meta: np.ndarray
+) -> np.ndarray:
+    """The points still linked, (n, 3), cell by cell."""
+    out = np.empty((meta[0], 3))
+    n = 0
+    for k in range(meta[1]):
+        i = cells[used[k, 0], 1]
+        while i >= 0:
+            out[n, 0], out[n, 1], out[n, 2] = pts[i, 0], pts[i, 1], pts[i, 2]
+            n += 1
+            i = nxt[i]
+    return out[:n].copy()
 
 
 @njit(cache=True)
@@ -419,6 +515,7 @@ class PointGrid:
         self._alloc_tables(max(int(bits), 2))
 
     def _alloc_tables(self, bits: int) -> None:
+        self._removed = 0  # points unlinked since the last rehash (storage not yet freed)
         self._cells = np.full((1 << bits, 2), _EMPTY, dtype=np.int64)
         self._cols = np.full((1 << bits, 3), _EMPTY, dtype=np.int64)
         self._boxes = np.zeros((1 << bits, 12))
@@ -428,7 +525,7 @@ class PointGrid:
     @property
     def size(self) -> int:
         """Points held."""
-        return int(self._meta[0])
+        return int(self._meta[0]) - self._removed
 
     @property
     def arrays(self) -> tuple[np.ndarray, ...]:
@@ -436,8 +533,9 @@ class PointGrid:
         return self._cells, self._cols, self._boxes, self._used, self._pts, self._nxt, self._meta
 
     def points(self) -> np.ndarray:
-        """The points, (n, 3) m, in insertion order."""
-        return self._pts[: self.size].copy()
+        """The points, (n, 3) m, cell by cell."""
+        cells, _, _, used, pts, nxt, meta = self.arrays
+        return _live_points(cells, used, pts, nxt, meta)
 
     def clear(self) -> None:
         """Remove every point (the tables keep their size)."""
@@ -446,33 +544,45 @@ class PointGrid:
     def insert(self, points: np.ndarray, start: int = 0) -> None:
         """Add the rows of ``points`` ((m, 3) m, finite) from ``start`` on.
 
-        The tables double whenever they are half full: their size follows the cells
-        occupied, so that they stay in the processor's caches.
+        The tables grow fourfold whenever they are half full: their size follows the
+        cells occupied (so that they stay in the processor's caches), in few rehashes.
         """
         new = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         self.reserve(new.shape[0] - start)
         while start < new.shape[0]:
             start = grid_insert(*self.arrays, new, start, self._inv)
             if start < new.shape[0]:
-                self._rehash(int(self._meta[2]) + 1)
+                self._rehash(int(self._meta[2]) + 2)
+
+    def remove(self, points: np.ndarray) -> None:
+        """Remove the points equal to the rows of ``points`` ((m, 3) m; :func:`grid_remove`).
+
+        The storage is compacted (a rehash) once three quarters of it are removed points.
+        """
+        gone = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        self._removed += int(
+            grid_remove(self._cells, self._pts, self._nxt, self._meta, gone, self._inv)
+        )
+        if self._removed > 3 * self.size + 4096:
+            self._rehash(int(self._meta[2]))
 
     def reserve(self, m: int) -> None:
         """Make room for ``m`` more points."""
-        n = self.size
-        if n + m > self._pts.shape[0]:
-            cap = self._pts.shape[0]
-            while cap < n + m:
-                cap *= 2
-            pts = np.zeros((cap, 3))
-            pts[:n] = self._pts[:n]
-            self._pts = pts
-            self._nxt = np.zeros(cap, dtype=np.int64)
-            self._rehash(int(self._meta[2]))  # relinks the points
+        if int(self._meta[0]) + m > self._pts.shape[0]:
+            self._rehash(int(self._meta[2]), extra=m)
 
-    def _rehash(self, bits: int) -> None:
-        old = self._pts[: self.size].copy()
+    def _rehash(self, bits: int, extra: int = 0) -> None:
+        """Rebuild with ``2**bits`` slots, the storage compacted, room for ``extra`` more."""
+        old = self.points()
+        cap = self._pts.shape[0]
+        while cap < 2 * (len(old) + extra):  # room to grow as much again before the next
+            cap *= 2
+        if cap > self._pts.shape[0]:
+            self._pts = np.zeros((cap, 3))
+            self._nxt = np.zeros(cap, dtype=np.int64)
         self._alloc_tables(bits)
-        self.insert(old)
+        if len(old):
+            self.insert(old)
 
     def distance(self, query: np.ndarray, upper_bound_m: float = np.inf) -> np.ndarray:
         """Capped distance of each query point ((m, 3) m) to the nearest point, (m,) m."""
