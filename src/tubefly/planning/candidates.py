@@ -96,20 +96,52 @@ def direction_costs(
     the difference of elevation angles (module docstring). ``last_dir`` is the current
     primitive's direction (None: no such term).
     """
-    g = np.asarray(goal_dir, dtype=float)
-    gxy = g[:2] / max(float(np.hypot(g[0], g[1])), 1e-12)
-    hxy = np.hypot(dirs[:, 0], dirs[:, 1])
-    dxy = dirs[:, :2] / np.maximum(hxy, 1e-12)[:, None]
-    # np.clip(x, -1, 1) as max then min (the same values, a tenth of the call's cost)
+    g = np.ascontiguousarray(goal_dir, dtype=np.float64)
+    # the exact arithmetic compiled; the dot products (BLAS) and the inverse trigonometric
+    # functions stay numpy's, whose last bits numba's libm calls do not always match
+    hxy, dxy, gxy = _projections(dirs, g)
     horiz = np.arccos(np.minimum(np.maximum(dxy @ gxy, -1.0), 1.0))
     el_d = np.arctan2(dirs[:, 2], hxy)
     el_g = math.atan2(g[2], math.hypot(g[0], g[1]))
-    cost = horiz**2 + (config.vertical_weight * (el_d - el_g)) ** 2
-    if last_dir is not None:
-        dots = dirs @ np.asarray(last_dir, dtype=float)
-        last = np.arccos(np.minimum(np.maximum(dots, -1.0), 1.0))
-        cost = cost + config.last_weight * last**2
-    return cost
+    if last_dir is None:
+        return _cost_sum(horiz, el_d, el_g, config.vertical_weight, horiz, 0.0, False)
+    dots = dirs @ np.asarray(last_dir, dtype=float)
+    last = np.arccos(np.minimum(np.maximum(dots, -1.0), 1.0))
+    return _cost_sum(horiz, el_d, el_g, config.vertical_weight, last, config.last_weight, True)
+
+
+@njit(cache=True)
+def _projections(dirs: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Horizontal norms (n,) and unit horizontal projections (n, 2) of ``dirs``, and of g."""
+    n = dirs.shape[0]
+    hxy = np.empty(n)
+    dxy = np.empty((n, 2))
+    for i in range(n):
+        hxy[i] = np.hypot(dirs[i, 0], dirs[i, 1])
+        m = max(hxy[i], 1e-12)
+        dxy[i, 0], dxy[i, 1] = dirs[i, 0] / m, dirs[i, 1] / m
+    gm = max(np.hypot(g[0], g[1]), 1e-12)
+    return hxy, dxy, np.array([g[0] / gm, g[1] / gm])
+
+
+@njit(cache=True)
+def _cost_sum(
+    horiz: np.ndarray,
+    el_d: np.ndarray,
+    el_g: float,
+    w: float,
+    last: np.ndarray,
+    w_last: float,
+    with_last: bool,
+) -> np.ndarray:
+    """``horiz^2 + (w (el_d - el_g))^2 [+ w_last last^2]``, each direction, (n,)."""
+    out = np.empty(horiz.shape[0])
+    for i in range(horiz.shape[0]):
+        v = w * (el_d[i] - el_g)
+        out[i] = horiz[i] * horiz[i] + v * v
+        if with_last:
+            out[i] = out[i] + w_last * (last[i] * last[i])
+    return out
 
 
 def build_candidates(
