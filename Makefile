@@ -13,8 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,sweep,viz,rotorpy,gym]'
 	# compile every kernel a flight runs once, into the cache next to the sources, so the
-	# first flight takes seconds, not a minute of compilation (tubefly.bench.warm)
-	$(BIN)/python -m tubefly.bench.warm
+	# first flight takes seconds, not a minute of compilation (tubefly.bench.warm; a
+	# failure there only leaves the cache cold)
+	-$(BIN)/python -m tubefly.bench.warm
 	touch $(STAMP)
 
 # Debian's Chromium for the report's browser test (Playwright drives it; never
