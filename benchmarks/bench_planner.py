@@ -1,8 +1,8 @@
 """Planning latency of R-TIP with a full cloud memory (4 stored 64 x 48 clouds + newest).
 
 Runs :func:`tubefly.bench.planner.bench_planner` (synthetic world-1-like pole forests,
-5 m/s, perfect tracking) and prints the medians and 99th percentiles in ms. Targets on
-the reference machine: median <= 2 ms, p99 <= 5 ms.
+5 m/s, perfect tracking) and prints the medians and 99th percentiles in ms. Targets
+(the speed issue): median <= 0.3 ms, p99 <= 5 ms.
 
     .venv/bin/python benchmarks/bench_planner.py [--repeats 400] [--json]
 """
@@ -14,7 +14,7 @@ import json
 
 from tubefly.bench.planner import bench_planner
 
-TARGETS_MS = {"replan_ms_median": 2.0, "replan_ms_p99": 5.0}
+TARGETS_MS = {"replan_ms_median": 0.3, "replan_ms_p99": 5.0}
 
 
 def main() -> None:

@@ -39,7 +39,7 @@ class CheckResult:
         clear_m: distance certified clear from the start, m (the check length when free).
         t_end_rel: relative time (s, primitive clock) up to which the primitive is
             certified clear.
-        rounds: k-d tree query rounds (all candidates together).
+        rounds: distance query rounds (all candidates together).
         n_queries: points queried.
         backup_t_rel: relative time (s, primitive clock) of the latest sample at which a
             stop along the primitive (:class:`~tubefly.planning.primitives.PathStop`)
@@ -600,8 +600,10 @@ def check_primitives(
     everything before it is certified clear; pieces beyond a known collision, or beyond
     a point already found inside the buffer, are not refined. Conservative throughout:
     capped distances are lower bounds, Delta over-estimates the path length, and the
-    travelled distance (sum of chords) under-estimates it. The bookkeeping of each round
-    is compiled (:func:`_trace_round`); only the k-d tree queries run in Python.
+    travelled distance (sum of chords) under-estimates it. Everything is compiled, the
+    queries too against a map that gives its point grids (``kernel_inputs``: the
+    persistent map and its newest cloud, :func:`_check_grid`); with any other memory
+    (R-TIP's four clouds, k-d trees) its queries run in Python between compiled rounds.
 
     Args:
         seg: batch of n primitives, arrays ``(n, 3, S)``.
