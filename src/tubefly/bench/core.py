@@ -31,13 +31,12 @@ def bench_controller(repeats: int) -> dict[str, float]:
     }
 
 
-def _bench_one_controller(kind: str, repeats: int) -> float:
-    from tubefly.control.factory import make_flight_controller
+def bench_controller_inputs() -> tuple:
+    """``(nominal vehicle, state estimate, reference)`` of the controller benchmarks."""
     from tubefly.params import Mismatch, NominalVehicle, load_vehicle
     from tubefly.types import Reference, State
 
     nominal = NominalVehicle.from_truth(load_vehicle("paper_quad"), Mismatch())
-    fc = make_flight_controller(kind, nominal)
     est = State(
         np.array([0.1, -0.2, 1.9]),
         np.array([1.0, 0.1, 0.0]),
@@ -53,6 +52,14 @@ def _bench_one_controller(kind: str, repeats: int) -> float:
         0.1,
         0.0,
     )
+    return nominal, est, ref
+
+
+def _bench_one_controller(kind: str, repeats: int) -> float:
+    from tubefly.control.factory import make_flight_controller
+
+    nominal, est, ref = bench_controller_inputs()
+    fc = make_flight_controller(kind, nominal)
     clock = [0.0]
 
     def step() -> None:

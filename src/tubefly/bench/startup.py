@@ -34,7 +34,8 @@ def bench_startup(repeats: int = 5, *, cold: bool = True) -> dict[str, float]:
     ``import_s``: ``python -c "import tubefly"``; ``help_s``: ``tubefly --help``;
     ``warm_start_s``: ``tubefly fly world1 --json`` with the compile cache as it is;
     ``cold_start_s`` (with ``cold``): the same with an empty cache (one run, about a
-    minute on a 2-core machine: the compilation of every kernel).
+    minute on a 2-core machine: the compilation of every kernel); ``casc_first_update_s``
+    (with ``cold``): a process's first CASC ``update``, also with an empty cache.
     """
     out = {
         "import_s": float(np.median([_run_s(("-c", "import tubefly")) for _ in range(repeats)])),
@@ -44,6 +45,20 @@ def bench_startup(repeats: int = 5, *, cold: bool = True) -> dict[str, float]:
     }
     out["warm_start_s"] = _run_s(FIRST_FLIGHT)  # also fills the cache if it was empty
     if cold:
-        with tempfile.TemporaryDirectory(prefix="tubefly-numba-") as cache:
-            out["cold_start_s"] = _run_s(FIRST_FLIGHT, env={**os.environ, "NUMBA_CACHE_DIR": cache})
+        for key, args in (("cold_start_s", FIRST_FLIGHT), ("casc_first_update_s", FIRST_UPDATE)):
+            with tempfile.TemporaryDirectory(prefix="tubefly-numba-") as cache:
+                out[key] = _run_s(args, env={**os.environ, "NUMBA_CACHE_DIR": cache})
     return out
+
+
+FIRST_UPDATE = ("-c", "from tubefly.bench.startup import first_casc_update; first_casc_update()")
+"""A process that builds the CASC flight controller and calls its ``update`` once."""
+
+
+def first_casc_update() -> None:
+    """One CASC ``update`` (position loop, attitude loop, mixer) from a fresh controller."""
+    from tubefly.bench.core import bench_controller_inputs
+    from tubefly.control.factory import make_flight_controller
+
+    nominal, est, ref = bench_controller_inputs()
+    make_flight_controller("casc", nominal).update(0.002, est, ref)
