@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tubefly.planning.primitives import (
+    STOP_JERK_FEEDFORWARD_MAX,
     AxisLimits,
     PathStop,
     Primitive,
@@ -363,3 +364,20 @@ def test_stopping_distance_along_is_the_closed_form_from_zero_acceleration() -> 
     assert stopping_distance_along(3.0, 4.0, a_stop=8.0, j_max=J) > stopping_distance_along(
         3.0, a_stop=8.0, j_max=J
     )
+
+
+def test_path_stop_just_after_a_start_from_rest_has_a_bounded_jerk_feedforward() -> None:
+    """Right after a start from rest the base's speed is nearly 0: the chain rule's jerk,
+    which leaves out the change of |q1|, grew to hundreds of m/s^3 there (measured), while
+    the stop's acceleration changes at tens; the feed-forward is capped."""
+    # nearly at rest, turning hard: uncapped, the formula gives 156 m/s^3 here
+    base = Primitive.velocity_change(
+        0.0, np.zeros(3), np.array([0.3, -0.2, 0.0]), np.zeros(3), np.array([-1.0, 4.9, 0.0]),
+        limits=LIM,
+    )  # fmt: skip
+    stop = PathStop.along(base, 0.2, a_stop=8.0, j_max=20.0)
+    t = np.linspace(stop.t0_s, stop.end_s, 400)
+    _, _, acc, jerk = stop.evaluate(t)
+    assert np.linalg.norm(jerk, axis=1).max() <= STOP_JERK_FEEDFORWARD_MAX + 1e-9
+    # the acceleration itself stays continuous and bounded (the cap touches only jerk)
+    assert np.linalg.norm(np.diff(acc, axis=0), axis=1).max() < 0.5

@@ -540,3 +540,17 @@ def test_bench_planner_reports_its_keys() -> None:
     out = bench_planner(repeats=20)
     for key in ("replan_ms_median", "replan_ms_p99", "full_replan_ms_median"):
         assert np.isfinite(out[key]) and out[key] > 0.0
+
+
+def test_the_fence_floor_holds_the_vertical_tube_it_was_given() -> None:
+    """A vertical tube wider than the horizontal buffer raises the band's floor: no
+    planned position may come nearer the ground than radius plus the vertical bound."""
+    pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
+    est = est_at(pl.reference(0.0).position, 0.0)
+    pl.on_cloud(0.0, np.zeros((0, 3)), est, BUFFER)
+    assert pl.fence_for(BUFFER)[0][2] == pytest.approx(max(CFG.z_min_m, BUFFER))
+    floor = BUFFER + 0.35
+    pl.on_cloud(1.0 / 60.0, np.zeros((0, 3)), est, BUFFER, floor_buffer_m=floor)
+    lo, hi = pl.fence_for(BUFFER)
+    assert lo[2] == pytest.approx(floor)
+    assert hi[2] == pytest.approx(CFG.z_max_m)  # the ceiling is not the ground's business

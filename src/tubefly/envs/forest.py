@@ -82,7 +82,8 @@ class Frame:
 
     Attributes: t_s s; points_world (n, 3) m, W, the cloud (ground returns removed);
     estimate, the state estimate it was taken with; buffer_m, the collision buffer, m;
-    view, the depth image with its estimated camera pose.
+    view, the depth image with its estimated camera pose; floor_buffer_m, how far above
+    the ground planned positions must stay, m (radius plus the vertical tube).
     """
 
     t_s: float
@@ -90,6 +91,7 @@ class Frame:
     estimate: State
     buffer_m: float
     view: DepthView | None
+    floor_buffer_m: float = 0.0
 
 
 class AgentPlanner:
@@ -196,10 +198,13 @@ class AgentPlanner:
         buffer_m: float,
         *,
         view: DepthView | None = None,
+        floor_buffer_m: float = 0.0,
     ) -> PlanReport:
         """Keep the frame for the observation; report a cycle that certified nothing."""
         self._clouds += 1
-        self.frames.append(Frame(float(t_s), points_world, est, float(buffer_m), view))
+        self.frames.append(
+            Frame(float(t_s), points_world, est, float(buffer_m), view, float(floor_buffer_m))
+        )
         status = "takeoff" if t_s < self.takeoff.end_s else "cruise"
         return PlanReport(
             t_s=float(t_s),

@@ -130,7 +130,14 @@ class RtipPolicy:
             planner = self._start(view)
         for f in view.frames:
             if f.t_s > self._fed_t:
-                planner.on_cloud(f.t_s, f.points_world, f.estimate, f.buffer_m, view=f.view)
+                planner.on_cloud(
+                    f.t_s,
+                    f.points_world,
+                    f.estimate,
+                    f.buffer_m,
+                    view=f.view,
+                    floor_buffer_m=f.floor_buffer_m,
+                )
                 self._fed_t = f.t_s
         t1 = view.t_s + view.step_s
         r1 = planner.reference(t1)

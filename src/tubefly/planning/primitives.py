@@ -801,6 +801,11 @@ interpolated from it: 1025 keeps the reference consistent with its derivatives t
 second order at 500 Hz, where 257 did not on turning paths)."""
 
 
+STOP_JERK_FEEDFORWARD_MAX = 60.0
+"""Largest jerk feed-forward of a :class:`PathStop`, m/s^3 (3x the stops' jerk limit:
+the path's curvature adds to it; see :meth:`PathStop.state`)."""
+
+
 @dataclass(frozen=True)
 class PathStop:
     """Emergency stop **along** a primitive's path: the same path, slowed to rest.
@@ -887,6 +892,14 @@ class PathStop:
         out[1] = b[1] * s1
         out[2] = b[2] * s1 * s1 + b[1] * s2
         out[3] = b[3] * s1**3 + 3.0 * b[2] * s1 * s2 + b[1] * ddu / sp
+        # the jerk leaves out the change of |q1|, which dominates where the base is
+        # nearly at rest (a stop just after a start from rest): there the formula gave
+        # 500 m/s^3 while the acceleration changed at 30 m/s^3, and the attitude loop,
+        # fed 70 rad/s of desired rate, lost the vehicle (thicket, seed 33, steps wind).
+        # A feed-forward only: capped at STOP_JERK_FEEDFORWARD_MAX
+        norm = float(np.linalg.norm(out[3]))
+        if norm > STOP_JERK_FEEDFORWARD_MAX:
+            out[3] *= STOP_JERK_FEEDFORWARD_MAX / norm
         return out
 
     def evaluate(self, t_s: np.ndarray | float) -> tuple[np.ndarray, ...]:

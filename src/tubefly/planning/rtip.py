@@ -80,8 +80,11 @@ Deviations from RTIP.md, and why
   angle between the x-z projections). They are the same when heading along x; the
   elevation form stays meaningful for any heading.
 - Altitude band and world box are one geofence (:meth:`RtipPlanner.fence_for`): the
-  box inset by the buffer, the band's floor raised to the buffer (the ground is an
-  obstacle the camera has often not seen below a descending path); a path is certified
+  box inset by the buffer, the band's floor raised to the buffer and to the vertical
+  tube (``floor_buffer_m``: the ground is an obstacle the camera has often not seen
+  below a descending path, and CASC's vertical bound is often wider than its
+  horizontal one: a flight of the safety sweep touched the ground inside its vertical
+  tube with a floor at the horizontal buffer); a path is certified
   only up to its last sample inside (RTIP.md: a candidate leaving the band is
   infeasible; it knows no box, and flights left the world round the forest). One that
   starts outside (after a reference shift) may not go further out. The take-off from
@@ -270,6 +273,7 @@ class RtipPlanner:
         self._plan = _Plan(takeoff, takeoff.end_s - takeoff.t0_s, np.zeros(3))
         self._branch_s = math.inf  # when the committed cruise switches to its backup
         self._cert_buffer_m = math.inf  # the buffer the committed cruise was certified with
+        self._floor_buffer_m = 0.0  # the fence floor's own buffer (the vertical tube)
         self._adopted_p = start
         self._last_dir: np.ndarray | None = None
         self._nothing_free = False  # the last full search found no free candidate
@@ -332,13 +336,16 @@ class RtipPlanner:
         """The box planned positions must stay in with buffer ``buffer_m`` (m), m, W.
 
         The world box inset by the buffer horizontally; vertically the altitude band
-        ``[max(z_min, buffer), z_max]`` (RTIP.md's band, its floor raised to the buffer:
-        the ground is an obstacle too, and one the camera often has not seen right
-        below a descending path), within the box's own z limits inset by the buffer.
+        ``[max(z_min, buffer, floor_buffer), z_max]`` (RTIP.md's band, its floor raised
+        to the buffer and to the vertical tube the last cycle was given: the ground is
+        an obstacle too, one the camera often has not seen right below a descending
+        path, and CASC's vertical bound is often wider than its horizontal one), within
+        the box's own z limits inset by the buffer.
         """
         lo, hi = self._box
         b = float(buffer_m)
-        flo = np.array([lo[0] + b, lo[1] + b, max(self.config.z_min_m, b, lo[2] + b)])
+        floor = max(self.config.z_min_m, b, lo[2] + b, self._floor_buffer_m)
+        flo = np.array([lo[0] + b, lo[1] + b, floor])
         fhi = np.array([hi[0] - b, hi[1] - b, min(self.config.z_max_m, hi[2] - b)])
         return flo, fhi
 
@@ -439,6 +446,7 @@ class RtipPlanner:
         *,
         view: DepthView | None = None,
         force_replan: bool = False,
+        floor_buffer_m: float = 0.0,
     ) -> PlanReport:
         """One planning cycle on a new cloud.
 
@@ -451,9 +459,13 @@ class RtipPlanner:
             view: the depth image the cloud came from, with its (estimated) camera
                 pose: the record of free space (:class:`~tubefly.planning.map.DepthView`).
             force_replan: ignore the current primitive and search afresh (benchmarks).
+            floor_buffer_m: how far above the ground planned positions must stay, m (the
+                vehicle's radius plus the controller's vertical bound): the fence's floor
+                is at least this (:meth:`fence_for`).
         """
         wall0 = time.perf_counter()
         self._now = float(t_s)
+        self._floor_buffer_m = float(floor_buffer_m)
         self._checked = []
         self._counts["clouds"] += 1
         yaw = float(yaw_of(np.asarray(est.quat)))

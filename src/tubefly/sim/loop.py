@@ -383,7 +383,14 @@ class Perception:
             focal_px=self.camera.focal_px,
             max_range_m=self.camera.config.max_range_m,
         )
-        self.last_report = self.planner.on_cloud(t, points, est, self.buffer_m, view=view)
+        # the ground: the vehicle's radius plus the vertical tube (often wider than the
+        # horizontal one: the thrust-gain uncertainty acts on gravity)
+        floor = self.buffer_m
+        if bound is not None and self.buffer_mode is BufferMode.TUBE:
+            floor = self.radius_m + float(np.atleast_1d(bound)[-1])
+        self.last_report = self.planner.on_cloud(
+            t, points, est, self.buffer_m, view=view, floor_buffer_m=floor
+        )
         self.latencies_ms.append(self.last_report.latency_ms)
         if self.record_every > 0 and self._frames % self.record_every == 0:
             self._record(t, points)
@@ -433,8 +440,12 @@ class Planner(Protocol):
         buffer_m: float,
         *,
         view: DepthView | None = None,
+        floor_buffer_m: float = 0.0,
     ) -> PlanReport:
-        """One cycle on a depth frame's cloud ((n, 3) m, W) with the buffer (m)."""
+        """One cycle on a depth frame's cloud ((n, 3) m, W) with the buffer (m).
+
+        ``floor_buffer_m``: how far above the ground planned positions must stay, m.
+        """
 
     def plan_clear(self, t_s: float, buffer_m: float) -> bool:
         """Whether the committed plan keeps ``buffer_m`` (m) from ``t_s`` on."""
