@@ -199,6 +199,24 @@ class FlightEnv(gym.Env):
         info = dict(self.result.summary)
         return status in TERMINAL, status not in TERMINAL, info
 
+    def _box_action(self, action: Any) -> np.ndarray:
+        """A continuous action checked (shape, finite) and clipped to the action space."""
+        a = np.asarray(action, dtype=float).reshape(-1)
+        space = self.action_space
+        if a.shape != space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"action: expected {space.shape[0]} finite numbers (got {action!r:.80})"
+            )
+        return np.clip(a, space.low, space.high)  # type: ignore[attr-defined]
+
+    def _estimate(self) -> State:
+        """The flight software's estimate now (never the truth)."""
+        flight = self.flight
+        assert flight is not None
+        if flight.estimate is not None and not flight.ended:
+            return flight.estimate
+        return flight.estimator.estimate()
+
     def _require_flight(self) -> Flight:
         if self.flight is None:
             raise RuntimeError(f"{type(self).__name__}: call reset() before step()")

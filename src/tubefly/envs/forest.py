@@ -462,21 +462,9 @@ class ForestEnv(FlightEnv):
             if not 0 <= i < n:
                 raise ValueError(f"action: expected an integer in [0, {n}) (got {action!r})")
             return i
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"action: expected {self.action_space.shape[0]} finite numbers (got {action!r:.80})"
-            )
-        return np.clip(a, self.action_space.low, self.action_space.high)
+        return self._box_action(action)
 
     # ------------------------------------------------------------- observation
-    def _estimate(self) -> State:
-        flight = self.flight
-        assert flight is not None
-        if flight.estimate is not None and not flight.ended:
-            return flight.estimate
-        return flight.estimator.estimate()
-
     def _depth(self) -> np.ndarray:
         """The newest depth image, no return = range, min over blocks, (rows, cols) float32."""
         flight = self.flight

@@ -327,12 +327,7 @@ class TrackEnv(FlightEnv):
 
     def _apply(self, action: np.ndarray) -> float:
         """Hold the action in the stand-in; its effort (normalised, squared)."""
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
-            raise ValueError(
-                f"action: expected {self.action_space.shape[0]} finite numbers (got {action!r:.80})"
-            )
-        a = np.clip(a, self.action_space.low, self.action_space.high)
+        a = self._box_action(action)
         if self.action_kind == "acceleration":
             assert self._loop is not None
             self._loop.command = a
@@ -362,13 +357,6 @@ class TrackEnv(FlightEnv):
         return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------- observation
-    def _estimate(self) -> State:
-        flight = self.flight
-        assert flight is not None
-        if flight.estimate is not None and not flight.ended:
-            return flight.estimate
-        return flight.estimator.estimate()
-
     def _observation(self) -> np.ndarray:
         est = self._estimate()
         t = self._t()
