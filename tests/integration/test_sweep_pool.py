@@ -33,8 +33,11 @@ class _Rows:
         self.recorded.add(row["key"])
 
 
-def test_two_workers_fly_twelve_flights_in_two_processes() -> None:
+def test_two_workers_fly_twelve_flights_in_at_most_two_processes() -> None:
     rows = _Rows()
     assert runner._pool_round([_Task(f"k{i}") for i in range(12)], 2, rows, _pid_of_flight) is None
     assert rows.recorded == {f"k{i}" for i in range(12)}
-    assert len({r["pid"] for r in rows.rows}) == 2
+    # no process per flight: the pool's (at most) two workers flew all twelve; which
+    # worker takes how many depends on scheduling (an idle machine's first worker may
+    # take them all before the second has started)
+    assert 1 <= len({r["pid"] for r in rows.rows}) <= 2
