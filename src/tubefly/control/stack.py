@@ -25,7 +25,34 @@ import numpy as np
 from numba.core.errors import TypingError
 
 from tubefly.control.attitude import attitude_sliding_control
+from tubefly.control.casc import CascPositionLoop
 from tubefly.control.flatness import flat_attitude
+from tubefly.control.kernel import (
+    C_ACCEL,
+    C_IDLE_POS,
+    C_IDLE_SET,
+    C_K_HAT,
+    C_LAST_T,
+    C_MOVING,
+    C_OMEGA,
+    C_Q_D,
+    C_QUAT,
+    C_S_ATT,
+    C_THRUST_ACC,
+    C_W_D,
+    CMD_MOMENT,
+    CMD_MOMENT_DESIRED,
+    CMD_ROTOR_THRUSTS,
+    CMD_THROTTLES,
+    CMD_THRUST,
+    CMD_THRUST_DESIRED,
+    KIND_CASC,
+    KIND_PID,
+    N_CMD,
+    N_SCALARS,
+    new_controller_state,
+    stack_step,
+)
 from tubefly.control.mixer import allocation_matrix, commanded_wrench, mix
 from tubefly.control.pid import PidGains, pid_position
 from tubefly.control.se3 import geometric_attitude_control
@@ -199,6 +226,7 @@ class PidPositionLoop:
 
 
 _F64 = np.dtype(np.float64)
+_ZERO3 = np.zeros(3)
 
 
 def _vector(name: str, value: Any, n: int) -> np.ndarray:
@@ -392,20 +420,119 @@ class FlightController:
             self._geometric = (position_loop.k_R, position_loop.k_W)
         else:
             self._geometric = None
+        self._acceleration_filter_s = float(acceleration_filter_s)
+        self._kind, self._gains, self._scal = self._compiled_parts()
+        self._ref_vec = np.zeros(17)
+        self._cmd = np.zeros(N_CMD)
         self._reset_own_state()
 
+    def _compiled_parts(self) -> tuple[int | None, tuple, np.ndarray]:
+        """(kind, gains, scalars) of :func:`~tubefly.control.kernel.stack_step`.
+
+        kind None: a position loop the compiled step does not fly (SE(3), or one of the
+        caller's own); its update then runs :meth:`_step` in Python.
+        """
+        loop = self.position_loop
+        kind: int | None = None
+        if self._geometric is None and type(loop) is CascPositionLoop:
+            kind = KIND_CASC
+        elif self._geometric is None and type(loop) is PidPositionLoop:
+            kind = KIND_PID
+        z3 = np.zeros(3)
+        scal = np.zeros(N_SCALARS)
+        scal[:7] = (
+            self.nominal.mass_kg,
+            self._thrust_min_N,
+            self._k_nominal,
+            self._u_max,
+            self._acceleration_filter_s,
+            float(self.idle_until_motion),
+            float(self.output is ActuatorMode.THROTTLES),
+        )
+        if kind is None:
+            return None, (), scal
+        casc: tuple[np.ndarray, ...] = (z3, z3, z3, np.zeros(5), np.zeros(4), np.zeros(2))
+        casc = (*casc, np.zeros(12))
+        pid = (z3, z3, z3)
+        if kind == KIND_CASC:
+            casc = (
+                loop._lam,
+                loop._K,
+                loop.drag_nominal,
+                loop._rates,
+                loop._limits,
+                loop._filters,
+                loop._budget,
+            )
+            scal[8] = loop.mass
+        else:
+            g = loop.gains
+            pid = tuple(np.ascontiguousarray(x, dtype=float) for x in (g.kp, g.kd, g.ki))
+            scal[7] = loop.thrust_per_command_N
+            scal[9] = g.integral_accel_limit_mps2
+        a = self.attitude_gains
+        att = tuple(np.ascontiguousarray(x, dtype=float) for x in (a.lam, a.gain, a.phi))
+        gains = (*casc, *pid, *att, self._inertia, self._alloc, self._alloc_inv)
+        return kind, gains, scal
+
+    def compiled_step(self) -> tuple[int, tuple, np.ndarray, np.ndarray] | None:
+        """(kind, gains, scalars, state) for a caller of ``stack_step``; None: Python only.
+
+        The simulator's compiled loop steps this controller with them (the controller's
+        state vector is updated in place, so the controller stays the one object).
+        """
+        if self._kind is None or "step" in vars(self.position_loop):
+            return None  # not ours, or its step replaced on the instance (tests do)
+        return self._kind, self._gains, self._scal, self._c
+
+    def loop_state(self) -> np.ndarray:
+        """The position loop's state vector the compiled step updates in place."""
+        loop = self.position_loop
+        return loop.state if self._kind == KIND_CASC else loop.integral
+
     def _reset_own_state(self) -> None:
-        self._last_t: float | None = None
-        self._idle_ref: Reference | None = None  # the reference while idling on the ground
-        self._moving = not self.idle_until_motion
-        self.last_thrust_per_throttle = float("nan")
-        self.last_attitude_sliding = np.zeros(3)
-        self.last_quat_desired = np.array([1.0, 0.0, 0.0, 0.0])
-        self.last_omega_desired = np.zeros(3)
-        self._last_quat = np.array([1.0, 0.0, 0.0, 0.0])
-        self._last_omega = np.zeros(3)
-        self.last_acceleration = np.zeros(3)
-        self.last_specific_thrust = np.zeros(3)
+        # one flat vector (kernel.C_*): the compiled step updates it in place
+        self._c = new_controller_state()
+        self._c[C_MOVING] = float(not self.idle_until_motion)
+
+    @property
+    def _last_t(self) -> float | None:
+        t = float(self._c[C_LAST_T])
+        return None if math.isnan(t) else t
+
+    @property
+    def _moving(self) -> bool:
+        return bool(self._c[C_MOVING] > 0.0)
+
+    @property
+    def last_thrust_per_throttle(self) -> float:
+        """Thrust map of the last step, N per unit command per rotor (NaN before it)."""
+        return float(self._c[C_K_HAT])
+
+    @property
+    def last_attitude_sliding(self) -> np.ndarray:
+        """The attitude loop's sliding variable of the last step, (3,) rad/s, B."""
+        return self._c[C_S_ATT].copy()
+
+    @property
+    def last_quat_desired(self) -> np.ndarray:
+        """The desired attitude of the last step, (4,), B -> W."""
+        return self._c[C_Q_D].copy()
+
+    @property
+    def last_omega_desired(self) -> np.ndarray:
+        """The desired body rate of the last step, (3,) rad/s."""
+        return self._c[C_W_D].copy()
+
+    @property
+    def last_acceleration(self) -> np.ndarray:
+        """The acceleration the last step used, (3,) m/s^2, W."""
+        return self._c[C_ACCEL].copy()
+
+    @property
+    def last_specific_thrust(self) -> np.ndarray:
+        """The desired specific thrust of the last step, (3,) m/s^2, W."""
+        return self._c[C_THRUST_ACC].copy()
 
     @property
     def name(self) -> str:
@@ -453,12 +580,14 @@ class FlightController:
         t = self._checked_time(t_s)
         est = checked_state(est)
         ref = checked_reference(ref)
+        if self._kind is not None and "step" not in vars(self.position_loop):
+            return self._compiled_update(t, est, ref)
         if not self._moving and not self._reference_moved(ref):
-            self._last_t = t
+            self._c[C_LAST_T] = t
             return self._idle_command()
         dt = 0.0 if self._last_t is None or not self._moving else t - self._last_t
-        self._moving = True
-        self._last_t = t
+        self._c[C_MOVING] = 1.0
+        self._c[C_LAST_T] = t
         if est.acceleration is None:
             acc_estimate = self._acceleration.update(est.velocity, dt)
             est = State(est.position, est.velocity, est.quat, est.omega, acc_estimate)
@@ -472,13 +601,58 @@ class FlightController:
                 f"FlightController.update: the compiled core refused an input ({first})"
             ) from None
 
+    def _compiled_update(self, t: float, est: State, ref: Reference) -> Command:
+        """The update through the compiled step (CASC and PID)."""
+        r = self._ref_vec
+        r[0:3] = ref.position
+        r[3:6] = ref.velocity
+        r[6:9] = ref.acceleration
+        r[9:12] = ref.jerk
+        r[12:15] = ref.snap
+        r[15] = ref.yaw
+        r[16] = ref.yaw_rate
+        acc = est.acceleration
+        cmd = self._cmd
+        try:
+            stack_step(
+                self._kind,
+                self._c,
+                self.loop_state(),
+                t,
+                est.position,
+                est.velocity,
+                est.quat,
+                est.omega,
+                _ZERO3 if acc is None else acc,
+                acc is not None,
+                r,
+                self._scal,
+                self._gains,
+                cmd,
+            )
+        except TypingError as err:  # inputs are checked: this is a bug, say so briefly
+            first = str(err).strip().splitlines()[0]
+            raise ControllerInputError(
+                f"FlightController.update: the compiled core refused an input ({first})"
+            ) from None
+        return Command(
+            throttles=cmd[CMD_THROTTLES].copy(),
+            thrust_N=float(cmd[CMD_THRUST]),
+            moment_Nm=cmd[CMD_MOMENT].copy(),
+            rotor_thrusts_N=cmd[CMD_ROTOR_THRUSTS].copy(),
+            output=self.output,
+            thrust_desired_N=float(cmd[CMD_THRUST_DESIRED]),
+            moment_desired_Nm=cmd[CMD_MOMENT_DESIRED].copy(),
+        )
+
     def _reference_moved(self, ref: Reference) -> bool:
         """Whether the reference has left the one of the first call, or has a velocity."""
-        if self._idle_ref is None:
-            self._idle_ref = ref
-        r0 = self._idle_ref
+        c = self._c
+        if c[C_IDLE_SET] == 0.0:
+            c[C_IDLE_POS] = ref.position
+            c[C_IDLE_SET] = 1.0
         return bool(
-            np.abs(ref.position - r0.position).max() > 1e-6 or np.abs(ref.velocity).max() > 1e-6
+            np.abs(ref.position - c[C_IDLE_POS]).max() > 1e-6 or np.abs(ref.velocity).max() > 1e-6
         )
 
     def _idle_command(self) -> Command:
@@ -516,14 +690,15 @@ class FlightController:
         u = mix(thrust, moment, self._alloc_inv, k_hat, self._u_max)
         if self._note_applied is not None:  # the prediction error uses what was applied
             self._note_applied(0.25 * float(u[0] + u[1] + u[2] + u[3]))
-        self.last_attitude_sliding = s_att
-        self.last_quat_desired = q_d
-        self.last_omega_desired = w_d
-        self.last_thrust_per_throttle = k_hat
-        self.last_acceleration = est.acceleration
-        self.last_specific_thrust = a
-        self._last_quat = est.quat
-        self._last_omega = est.omega
+        c = self._c
+        c[C_S_ATT] = s_att
+        c[C_Q_D] = q_d
+        c[C_W_D] = w_d
+        c[C_K_HAT] = k_hat
+        c[C_ACCEL] = est.acceleration
+        c[C_THRUST_ACC] = a
+        c[C_QUAT] = est.quat
+        c[C_OMEGA] = est.omega
         rotor_thrusts, thrust_cmd, moment_cmd = commanded_wrench(u, self._k_nominal, self._alloc)
         throttles = u if self.output is ActuatorMode.THROTTLES else np.full(4, np.nan)
         return Command(
@@ -545,9 +720,9 @@ class FlightController:
         rate in the body frame minus (k_R / k_W) e_R.
         """
         if self._geometric is None:
-            return self._last_omega - self.last_attitude_sliding
+            return self._c[C_OMEGA] - self.last_attitude_sliding
         k_R, k_W = self._geometric
-        R = quat_to_rotmat(self._last_quat)
+        R = quat_to_rotmat(self._c[C_QUAT].copy())
         Rd = quat_to_rotmat(self.last_quat_desired)
         return R.T @ Rd @ self.last_omega_desired - (k_R / k_W) * self.last_attitude_sliding
 

@@ -124,24 +124,40 @@ class FlightLog:
 
 
 class LogRecorder:
-    """Preallocated buffers that the loop fills at the log rate."""
+    """A preallocated buffer that the loop fills at the log rate.
+
+    One (capacity, columns) array, the channels' columns side by side in their order
+    (``columns``), so the compiled loop writes whole rows (:mod:`tubefly.sim.kernel`).
+    """
 
     def __init__(self, channels: list[Channel], capacity: int) -> None:
         self.channels = {ch.name: ch for ch in channels}
-        self._buf = {ch.name: np.full((capacity, ch.width), np.nan) for ch in channels}
+        self.columns: dict[str, slice] = {}
+        j = 0
+        for ch in channels:
+            self.columns[ch.name] = slice(j, j + ch.width)
+            j += ch.width
+        self.buffer = np.full((capacity, j), np.nan)
         self.n = 0
+
+    def reserve(self, rows: int) -> None:
+        """Make room for ``rows`` more samples (new rows NaN)."""
+        need = self.n + rows - self.buffer.shape[0]
+        if need > 0:
+            more = np.full((max(need, self.buffer.shape[0]), self.buffer.shape[1]), np.nan)
+            self.buffer = np.vstack([self.buffer, more])
 
     def record(self, values: dict[str, Any]) -> None:
         """Append one sample; channels missing from ``values`` stay NaN."""
         i = self.n
-        if i >= len(next(iter(self._buf.values()))):
-            for name, buf in self._buf.items():
-                self._buf[name] = np.vstack([buf, np.full_like(buf, np.nan)])
+        self.reserve(1)
+        row = self.buffer[i]
         for name, value in values.items():
-            self._buf[name][i] = value
+            row[self.columns[name]] = value
         self.n = i + 1
 
     def finish(self, summary: dict[str, Any]) -> FlightLog:
         """The samples recorded so far, as a :class:`FlightLog`."""
-        data = {name: buf[: self.n].copy() for name, buf in self._buf.items()}
+        n = self.n
+        data = {name: self.buffer[:n, sl].copy() for name, sl in self.columns.items()}
         return FlightLog(channels=dict(self.channels), data=data, summary=summary)

@@ -25,7 +25,6 @@ from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
-from numba import njit
 
 from tubefly import __version__
 from tubefly.control.casc import CascGains
@@ -46,6 +45,16 @@ from tubefly.sensing.depth import DepthCamera
 from tubefly.sensing.imu import Imu
 from tubefly.sensing.obstacles import count_obstacles
 from tubefly.sensing.pose import PoseSensor
+from tubefly.sim.checks import (
+    STATE_COLLISION,
+    STATE_NOT_FINITE,
+    STATE_OK,
+    STATE_OUT_OF_BOUNDS,
+    STATE_TRACKING_LOST,
+    check_mission_state,
+    check_world_state,
+)
+from tubefly.sim.compiled import CompiledLoop, not_covered
 from tubefly.sim.events import CloudEvent, MapEvent, PlanEvent, RecordingEvent
 from tubefly.sim.failure import failure_cause
 from tubefly.sim.faults import (
@@ -55,6 +64,14 @@ from tubefly.sim.faults import (
     SlowDownReference,
     reacts,
 )
+from tubefly.sim.kernel import EV_CHECK, EV_REACT, EV_SENSED
+from tubefly.sim.kernel import F_CODE as K_F_CODE
+from tubefly.sim.kernel import F_HIT as K_F_HIT
+from tubefly.sim.kernel import F_POLE as K_F_POLE
+from tubefly.sim.kernel import F_REACT_RATE as K_F_REACT_RATE
+from tubefly.sim.kernel import F_REACT_T as K_F_REACT_T
+from tubefly.sim.kernel import F_REF as K_F_REF
+from tubefly.sim.kernel import F_TICK as K_F_TICK
 from tubefly.sim.log import Channel, FlightLog, LogRecorder
 from tubefly.sim.metrics import (
     control_effort,
@@ -65,103 +82,8 @@ from tubefly.sim.metrics import (
 from tubefly.sim.mission import ReferenceSource, make_reference_source
 from tubefly.sim.scenario import MissionKind, Scenario
 from tubefly.types import Command, Reference, State
-from tubefly.world.collision import Hit, check_collision_nb
+from tubefly.world.collision import Hit
 from tubefly.world.forest import World, resolve_world
-
-STATE_OK, STATE_NOT_FINITE, STATE_OUT_OF_BOUNDS = 0, 1, 2
-
-
-@njit(cache=True)
-def check_state(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> int:
-    """STATE_NOT_FINITE, STATE_OUT_OF_BOUNDS (position outside [lo, hi]) or STATE_OK."""
-    for v in x:
-        if not np.isfinite(v):
-            return STATE_NOT_FINITE
-    for i in range(3):
-        if x[i] < lo[i] or x[i] > hi[i]:
-            return STATE_OUT_OF_BOUNDS
-    return STATE_OK
-
-
-STATE_COLLISION, STATE_AT_GOAL = 3, 4
-
-
-@njit(cache=True)
-def check_world_state(
-    x: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    radius: float,
-    airborne: bool,
-    goal: np.ndarray,
-    goal_radius: float,
-    poles: np.ndarray,
-    grid_f: np.ndarray,
-    grid_i: np.ndarray,
-    cell_start: np.ndarray,
-    cell_items: np.ndarray,
-    bounds_min: np.ndarray,
-    bounds_max: np.ndarray,
-) -> tuple[int, float, int, int]:
-    """All truth checks of a tick in a world, in order: (code, clearance m, pole, hit).
-
-    code: check_state's, then STATE_COLLISION (poles or, once airborne, the ground), then
-    STATE_AT_GOAL (within ``goal_radius`` of ``goal``; pass a NaN goal to never stop).
-    """
-    code = check_state(x, lo, hi)
-    if code != STATE_OK:
-        return code, np.inf, -1, 0
-    clearance, pole, collided, hit, _ = check_collision_nb(
-        x[0:3],
-        radius,
-        airborne,
-        poles,
-        grid_f,
-        grid_i,
-        cell_start,
-        cell_items,
-        bounds_min,
-        bounds_max,
-    )
-    if collided and hit != Hit.BOUNDS:
-        return STATE_COLLISION, clearance, pole, hit
-    d2 = (x[0] - goal[0]) ** 2 + (x[1] - goal[1]) ** 2 + (x[2] - goal[2]) ** 2
-    if d2 <= goal_radius * goal_radius:
-        return STATE_AT_GOAL, clearance, pole, hit
-    return STATE_OK, clearance, pole, hit
-
-
-STATE_TRACKING_LOST = 5
-
-
-@njit(cache=True)
-def check_mission_state(
-    x: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    ref: np.ndarray,
-    limit_m: float,
-    radius: float,
-    airborne: np.ndarray,
-) -> int:
-    """The truth checks of a hover or track tick without a world, in order.
-
-    check_state's codes, then STATE_COLLISION (once airborne, i.e. once the sphere's
-    bottom has been above the ground, the sphere touches the ground; ``airborne[0]``
-    holds that flag), then STATE_TRACKING_LOST (the position farther than ``limit_m``
-    from the reference position ``ref``).
-    """
-    code = check_state(x, lo, hi)
-    if code != STATE_OK:
-        return code
-    if x[2] > radius:
-        airborne[0] = 1.0
-    elif airborne[0] > 0.0 and x[2] - radius <= 0.0:
-        return STATE_COLLISION
-    d2 = (x[0] - ref[0]) ** 2 + (x[1] - ref[1]) ** 2 + (x[2] - ref[2]) ** 2
-    if d2 > limit_m * limit_m:
-        return STATE_TRACKING_LOST
-    return STATE_OK
 
 
 class FlightAbortedError(RuntimeError):
@@ -472,6 +394,7 @@ class Flight:
         world: World | None = None,
         controller: FlightController | None = None,
         planner: Planner | None = None,
+        compiled: bool = True,
     ) -> None:
         self.scenario = scenario
         rates = scenario.rates
@@ -580,6 +503,9 @@ class Flight:
             log_channels(self.controller.position_loop.diagnostics() | extra),
             self.n_ticks // rates.ticks("log_hz") + 2,
         )
+        self.compiled_reason: str | None = not_covered(self) if compiled else "compiled=False"
+        """Why the flight runs in the Python loop (None: in the compiled one, once the
+        observer has initialised; :func:`tubefly.sim.compiled.not_covered`)."""
 
     def _failure(self, status: str, log: FlightLog) -> dict[str, Any]:
         """Failure cause of a world flight (:mod:`tubefly.sim.failure`), from truth."""
@@ -717,6 +643,8 @@ class Flight:
 
         ``should_stop``: as for :meth:`run`.
         """
+        if self.compiled_reason is None:  # what the caller changed since construction
+            self.compiled_reason = not_covered(self)
         self._pause_tick = -1
         self.tick = -1
         self.estimate: State | None = None
@@ -813,87 +741,204 @@ class Flight:
         cmd = Command(np.zeros(4), 0.0, np.zeros(3))
         est = ref = None
         pause = self._pause_tick
+        compiled = None
+        if self.compiled_reason is None:
+            compiled = CompiledLoop(self, lo, hi, limit)
         wall0 = time.perf_counter()
         t = 0.0
-        for k in range(self.n_ticks + 1):
-            t = k * dt
-            if k >= fault_tick:
-                schedule.apply(k)
-                fault_tick = schedule.next_tick
-            d = self.disturbance.sample(t, plant.x[POS])
-            try:
-                if k % imu_every == 0:
-                    x = plant.x
-                    self.estimator.on_imu(self.imu.sample(t, x[QUAT], x[OMEGA], plant.acceleration))
-                if k % pose_every == 0:
-                    self.pose.measure(t, plant.x[POS], plant.x[QUAT])
-                for sample in self.pose.arrived(t):
-                    self.estimator.on_pose(sample)
-                if k % ctrl_every == 0:
-                    est = self.estimator.estimate()
-                if perception is not None and k % cam_every == 0:
-                    perception.on_frame(t, plant.x, est, self._rng_camera)
-                if k % ctrl_every == 0:
-                    if k == pause:
-                        self.tick, self.estimate = k, est
-                        yield
-                        pause = self._pause_tick
-                    ref = self.reference.reference(t)
-                    cmd = self.controller.update(t, est, ref)
-            except (FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError) as err:
-                status, reason = ExitStatus.NUMERICAL_FAILURE, f"flight software: {err}"
+        k_first = 0
+        ended = False
+        while not ended:
+            handover = False
+            for k in range(k_first, self.n_ticks + 1):
+                t = k * dt
+                if (
+                    compiled is not None and k % ctrl_every == 0 and self.estimator.initialised  # type: ignore[attr-defined]
+                ):
+                    handover = True
+                    break
+                if k >= fault_tick:
+                    schedule.apply(k)
+                    fault_tick = schedule.next_tick
+                d = self.disturbance.sample(t, plant.x[POS])
+                try:
+                    if k % imu_every == 0:
+                        x = plant.x
+                        self.estimator.on_imu(
+                            self.imu.sample(t, x[QUAT], x[OMEGA], plant.acceleration)
+                        )
+                    if k % pose_every == 0:
+                        self.pose.measure(t, plant.x[POS], plant.x[QUAT])
+                    for sample in self.pose.arrived(t):
+                        self.estimator.on_pose(sample)
+                    if k % ctrl_every == 0:
+                        est = self.estimator.estimate()
+                    if perception is not None and k % cam_every == 0:
+                        perception.on_frame(t, plant.x, est, self._rng_camera)
+                    if k % ctrl_every == 0:
+                        if k == pause:
+                            self.tick, self.estimate = k, est
+                            yield
+                            pause = self._pause_tick
+                        ref = self.reference.reference(t)
+                        cmd = self.controller.update(t, est, ref)
+                except (FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError) as err:
+                    status, reason = ExitStatus.NUMERICAL_FAILURE, f"flight software: {err}"
+                    break
+                if k % log_every == 0:
+                    self._log(t, est, ref, cmd, d)
+                    self._monitor_step(t)
+                    if should_stop is not None and k % stop_every == 0 and should_stop():
+                        raise FlightAbortedError(f"flight stopped from outside at t = {t:.3f} s")
+                if k == self.n_ticks:
+                    break
+                plant.step(cmd.throttles, d, dt)
+                t = (k + 1) * dt
+                if geometry_args is None:
+                    code = check_mission_state(
+                        plant.x, lo, hi, ref.position, limit, radius, mission_airborne
+                    )
+                    pole, hit = -1, int(Hit.GROUND)
+                else:
+                    airborne = airborne or plant.x[2] > radius
+                    code, clearance, pole, hit = check_world_state(
+                        plant.x, lo, hi, radius, airborne, goal_or_nan, goal_radius, *geometry_args
+                    )
+                    self.min_clearance_m = min(self.min_clearance_m, clearance)
+                    if code == STATE_OK and limit < np.inf:
+                        err = plant.x[POS] - ref.position
+                        if float(err @ err) > limit * limit:
+                            code = STATE_TRACKING_LOST
+                if code != STATE_OK:
+                    status, reason = self._check_end(code, t, pole, hit, ref.position, limit)
+                    self._log(t, est, ref, cmd, d)
+                    break
+            if not handover:
                 break
-            if k % log_every == 0:
-                self._log(t, est, ref, cmd, d)
-                self._monitor_step(t)
-                if should_stop is not None and k % stop_every == 0 and should_stop():
-                    raise FlightAbortedError(f"flight stopped from outside at t = {t:.3f} s")
-            if k == self.n_ticks:
-                break
-            plant.step(cmd.throttles, d, dt)
-            t = (k + 1) * dt
-            if geometry_args is None:
-                code = check_mission_state(
-                    plant.x, lo, hi, ref.position, limit, radius, mission_airborne
-                )
-                pole, hit = -1, int(Hit.GROUND)
-            else:
-                airborne = airborne or plant.x[2] > radius
-                code, clearance, pole, hit = check_world_state(
-                    plant.x, lo, hi, radius, airborne, goal_or_nan, goal_radius, *geometry_args
-                )
-                self.min_clearance_m = min(self.min_clearance_m, clearance)
-                if code == STATE_OK and limit < np.inf:
-                    err = plant.x[POS] - ref.position
-                    if float(err @ err) > limit * limit:
-                        code = STATE_TRACKING_LOST
-            if code == STATE_TRACKING_LOST:
-                err_m = float(np.linalg.norm(plant.x[POS] - ref.position))
-                status = ExitStatus.TRACKING_LOST
-                reason = f"{err_m:.2f} m from the reference (limit {limit:g} m) at t = {t:.3f} s"
-                self._log(t, est, ref, cmd, d)
-                break
-            if code == STATE_NOT_FINITE:
-                status, reason = ExitStatus.NUMERICAL_FAILURE, "non-finite plant state"
-                self._log(t, est, ref, cmd, d)
-                break
-            if code == STATE_OUT_OF_BOUNDS:
-                pos = plant.x[POS]
-                status, reason = ExitStatus.OUT_OF_BOUNDS, f"left the world box at {pos.round(2)}"
-                self._log(t, est, ref, cmd, d)
-                break
-            if code == STATE_COLLISION:
-                what = f"pole {pole}" if hit == Hit.POLE else Hit(hit).name.lower()
-                self.collision = (t, what, int(pole) if hit == Hit.POLE else None)
-                status, reason = ExitStatus.COLLISION, f"hit {what} at t = {t:.3f} s"
-                self._log(t, est, ref, cmd, d)
-                break
-            if code == STATE_AT_GOAL:
-                status, reason = ExitStatus.GOAL_REACHED, "within the goal radius"
-                self._log(t, est, ref, cmd, d)
-                break
+            assert compiled is not None
+            outcome = yield from self._fly_compiled(
+                compiled, k, airborne, mission_airborne, should_stop, stop_every
+            )
+            if outcome is None:  # ended in the compiled loop
+                status, reason, t, k = self._compiled_end
+                ended = True
+            else:  # the monitor reacted: the flight goes on in the Python loop
+                k_first, est, ref, cmd, airborne = outcome
+                pause = self._pause_tick
+                compiled = None
         self.tick = k
         return status, reason, t, time.perf_counter() - wall0
+
+    def _check_end(
+        self, code: int, t: float, pole: int, hit: int, ref_position: np.ndarray, limit: float
+    ) -> tuple[ExitStatus, str]:
+        """(status, reason) of a truth check's code that ends the flight at ``t``."""
+        if code == STATE_TRACKING_LOST:
+            err_m = float(np.linalg.norm(self.plant.x[POS] - ref_position))
+            return (
+                ExitStatus.TRACKING_LOST,
+                f"{err_m:.2f} m from the reference (limit {limit:g} m) at t = {t:.3f} s",
+            )
+        if code == STATE_NOT_FINITE:
+            return ExitStatus.NUMERICAL_FAILURE, "non-finite plant state"
+        if code == STATE_OUT_OF_BOUNDS:
+            pos = self.plant.x[POS]
+            return ExitStatus.OUT_OF_BOUNDS, f"left the world box at {pos.round(2)}"
+        if code == STATE_COLLISION:
+            what = f"pole {pole}" if hit == Hit.POLE else Hit(hit).name.lower()
+            self.collision = (t, what, int(pole) if hit == Hit.POLE else None)
+            return ExitStatus.COLLISION, f"hit {what} at t = {t:.3f} s"
+        return ExitStatus.GOAL_REACHED, "within the goal radius"
+
+    def _fly_compiled(
+        self,
+        compiled: CompiledLoop,
+        k: int,
+        airborne: bool,
+        mission_airborne: np.ndarray,
+        should_stop: Callable[[], bool] | None,
+        stop_every: int,
+    ) -> Generator[None, None, tuple[int, State, Reference, Command, bool] | None]:
+        """Fly from the top of control tick ``k`` in the compiled loop (:mod:`tubefly.sim.kernel`).
+
+        Python runs only at the events: depth frames (perception and planning), pauses,
+        the once-per-second ``should_stop``. Returns None when the flight ended
+        (``_compiled_end`` holds status, reason, t, tick), or, when the fault monitor
+        reacted, (next tick, estimate, reference, command, airborne) for the Python loop.
+        """
+        sc = self.scenario
+        n = self.n_ticks
+        cam_every = sc.rates.ticks("camera_hz")
+        perception = self.perception
+        compiled.enter(airborne, mission_airborne)
+        resume = False
+        f = compiled.f
+        while True:
+            k_stop = n + 1
+            if perception is not None:
+                k_stop = (k // cam_every + 1) * cam_every if resume or k % cam_every else k
+            if self._pause_tick > k or (self._pause_tick == k and not resume):
+                k_stop = min(k_stop, self._pause_tick)
+            if should_stop is not None:
+                nxt = (
+                    k if not resume and k % stop_every == 0 else (k // stop_every + 1) * stop_every
+                )
+                k_stop = min(k_stop, nxt)
+            extra = None
+            if perception is not None:
+                rep = perception.last_report
+                latency = rep.latency_ms if rep else np.nan
+                extra = np.array([perception.n_obstacles, perception.buffer_m, latency])
+            try:
+                ev = compiled.window(k, resume, k_stop, extra)
+            except (FloatingPointError, ZeroDivisionError) as err:
+                compiled.sync_out()
+                k = int(f[K_F_TICK])
+                self._compiled_end = (
+                    ExitStatus.NUMERICAL_FAILURE,
+                    f"flight software: {err}",
+                    k * self.dt,
+                    k,
+                )
+                return None
+            compiled.sync_out()
+            k = int(f[K_F_TICK])
+            if not np.isnan(f[K_F_REACT_T]):
+                assert self.slowdown is not None
+                self.slowdown.set_rate(float(f[K_F_REACT_T]), float(f[K_F_REACT_RATE]))
+            if ev == EV_SENSED:
+                t = k * self.dt
+                est = compiled.estimate()
+                if should_stop is not None and k % stop_every == 0 and should_stop():
+                    raise FlightAbortedError(f"flight stopped from outside at t = {t:.3f} s")
+                if perception is not None and k % cam_every == 0:
+                    perception.on_frame(t, self.plant.x, est, self._rng_camera)
+                if k == self._pause_tick:
+                    self.tick, self.estimate = k, est
+                    yield
+                resume = True
+                continue
+            if ev == EV_REACT:
+                est, ref, cmd, airborne = compiled.leave()
+                return k + 1, est, ref, cmd, airborne
+            goal = self.perception is not None
+            status, reason = ExitStatus.COMPLETED, "mission completed"
+            if goal:
+                status, reason = ExitStatus.TIMEOUT, f"goal not reached in {sc.duration_s:g} s"
+            t = k * self.dt
+            if ev == EV_CHECK:
+                t = (k + 1) * self.dt
+                status, reason = self._check_end(
+                    int(f[K_F_CODE]),
+                    t,
+                    int(f[K_F_POLE]),
+                    int(f[K_F_HIT]),
+                    f[K_F_REF][0:3].copy(),
+                    compiled.limit,
+                )
+            compiled.leave()
+            self._compiled_end = (status, reason, t, k)
+            return None
 
     def _summary(self, status: ExitStatus, reason: str, t: float, wall: float) -> dict[str, Any]:
         log = self.recorder.finish({})
@@ -940,6 +985,7 @@ def fly(
     truth: VehicleParams | None = None,
     world: World | None = None,
     should_stop: Callable[[], bool] | None = None,
+    compiled: bool = True,
 ) -> FlightResult:
     """Build and fly one scenario.
 
@@ -948,7 +994,10 @@ def fly(
     ``truth`` and ``world``: the true vehicle and the world, if already loaded (e.g.
     shipped to a sweep's worker as :class:`~tubefly.sim.scenario.FlightInputs`); by
     default they are read from the scenario's files. ``should_stop``: see
-    :meth:`Flight.run`.
+    :meth:`Flight.run`. ``compiled`` False flies the Python tick loop throughout (the
+    reference the compiled loop is checked against; the results are the same).
     """
-    flight = Flight(scenario, record_every=record_every, truth=truth, world=world)
+    flight = Flight(
+        scenario, record_every=record_every, truth=truth, world=world, compiled=compiled
+    )
     return flight.run(should_stop)

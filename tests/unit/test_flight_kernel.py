@@ -1,0 +1,112 @@
+"""The compiled flight loop against the Python one: the same flights, to the bit.
+
+Each flight is flown twice, ``compiled=False`` (the Python tick loop throughout) and by
+default (the compiled loop once the observer has initialised); every logged channel and
+every summary key must be equal (the planner's wall-clock latency aside).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tubefly.sim.loop import Flight, FlightAbortedError, FlightResult
+from tubefly.sim.scenario import load_scenario
+
+SHORT_TRACK = {"kind": "track", "wait_s": 0.5, "climb_s": 1.5, "settle_s": 0.2, "eight_s": 2.5}
+TIMED = ("wall_time_s", "realtime_factor", "plan_ms_median", "plan_ms_p99")
+
+
+def _fly(name: str, compiled: bool, **overrides) -> tuple[Flight, FlightResult]:
+    flight = Flight(load_scenario(name, **overrides), compiled=compiled)
+    return flight, flight.run()
+
+
+def assert_same(a: FlightResult, b: FlightResult) -> None:
+    """Every channel bit for bit (NaN equal to NaN), every summary key equal."""
+    assert a.log.data.keys() == b.log.data.keys()
+    for name, x in a.log.data.items():
+        if name == "plan_latency_ms":  # wall clock
+            continue
+        assert np.array_equal(x, b.log.data[name], equal_nan=True), name
+    sa = {k: v for k, v in a.summary.items() if k not in TIMED}
+    sb = {k: v for k, v in b.summary.items() if k not in TIMED}
+    assert sa == sb
+
+
+@pytest.mark.parametrize(
+    ("controller", "disturbance"),
+    [("casc", "sine"), ("pid-matched", "steps"), ("pid", "none")],
+)
+def test_track_flights_match(controller: str, disturbance: str) -> None:
+    over = {
+        "mission": SHORT_TRACK,
+        "controller": {"kind": controller},
+        "disturbance": {"kind": disturbance},
+    }
+    py, a = _fly("track", False, **over)
+    fast, b = _fly("track", True, **over)
+    assert py.compiled_reason == "compiled=False"
+    assert fast.compiled_reason is None
+    assert_same(a, b)
+
+
+def test_world_flight_matches() -> None:
+    over = {"timeout_s": 4.0, "disturbance": {"kind": "sine"}}
+    _, a = _fly("world1", False, **over)
+    fast, b = _fly("world1", True, **over)
+    assert fast.compiled_reason is None
+    assert b.summary["replans"] > 0
+    assert_same(a, b)
+
+
+def test_monitor_reaction_hands_the_flight_back() -> None:
+    """A crosswind beyond the budget trips the monitor: the Python loop takes over, same bits."""
+    over = {
+        "mission": {**SHORT_TRACK, "tracking_limit_m": None},
+        "disturbance": {"kind": "constant", "vector_mps2": [0.0, 9.0, 0.0], "start_s": 2.5},
+    }
+    _, a = _fly("track", False, **over)
+    _, b = _fly("track", True, **over)
+    assert a.summary["alarms"] >= 1
+    assert_same(a, b)
+
+
+def test_paused_flight_matches() -> None:
+    """The stepping API (pauses at control ticks) flies the same flight."""
+    sc = load_scenario("track", mission=SHORT_TRACK)
+    ref = Flight(sc, compiled=False).run()
+    flight = Flight(sc)
+    flight.start()
+    k = 0
+    while flight.advance(k := k + 250):
+        assert flight.tick == k
+    assert_same(ref, flight.finish())
+
+
+def test_should_stop_is_asked() -> None:
+    asked: list[int] = []
+
+    def stop() -> bool:
+        asked.append(1)
+        return len(asked) >= 2
+
+    flight = Flight(load_scenario("track", mission=SHORT_TRACK))
+    with pytest.raises(FlightAbortedError):
+        flight.run(stop)
+    assert len(asked) == 2
+
+
+@pytest.mark.parametrize(
+    ("overrides", "reason"),
+    [
+        ({"controller": {"kind": "se3"}}, "controller"),
+        ({"perfect_state": True}, "estimator"),
+        ({"faults": {"pose_dropouts_s": [[1.0, 1.5]]}}, "faults"),
+        ({"faults": {"rotor_losses": [{"rotor": 0, "fraction": 0.2, "t_s": 1.0}]}}, "faults"),
+    ],
+)
+def test_uncovered_flights_fly_in_python(overrides: dict, reason: str) -> None:
+    flight = Flight(load_scenario("hover", **overrides))
+    assert flight.compiled_reason is not None
+    assert flight.compiled_reason.startswith(reason)
