@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tubefly.sim.loop import Flight, FlightAbortedError, FlightResult
+from tubefly.sim.mission import make_reference_source, mission_parameters, mission_table
 from tubefly.sim.scenario import load_scenario
 
 SHORT_TRACK = {"kind": "track", "wait_s": 0.5, "climb_s": 1.5, "settle_s": 0.2, "eight_s": 2.5}
@@ -110,3 +111,21 @@ def test_uncovered_flights_fly_in_python(overrides: dict, reason: str) -> None:
     flight = Flight(load_scenario("hover", **overrides))
     assert flight.compiled_reason is not None
     assert flight.compiled_reason.startswith(reason)
+
+
+@pytest.mark.parametrize("name", ["hover", "track"])
+def test_mission_table_is_the_reference(name: str) -> None:
+    """The compiled hover and figure-eight references: Python's, to the bit, at every tick."""
+    sc = load_scenario(name)
+    source = make_reference_source(sc.mission, np.array([0.3, -0.2, 0.0]))
+    mission = mission_parameters(source)
+    assert mission is not None
+    times = np.arange(0, round(sc.duration_s * 1000) + 1, 2) * 1e-3
+    table = np.empty((times.size, 17))
+    mission_table(*mission, times, table)
+    for t, row in zip(times, table, strict=True):
+        r = source.reference(float(t))
+        want = np.concatenate(
+            [r.position, r.velocity, r.acceleration, r.jerk, r.snap, [r.yaw, r.yaw_rate]]
+        )
+        assert np.array_equal(row, want), t

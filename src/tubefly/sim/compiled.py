@@ -34,7 +34,8 @@ from tubefly.dynamics.disturbance.dryden import _INDEX_EPS
 from tubefly.estimation import observer as observer_module
 from tubefly.estimation.observer import ErrorStateObserver
 from tubefly.sim import kernel as K  # noqa: N812  (its names read as K.F_*, K.EV_*)
-from tubefly.sim.faults import NEVER
+from tubefly.sim.faults import NEVER, SlowDownReference
+from tubefly.sim.mission import mission_parameters, mission_table
 from tubefly.types import ActuatorMode, Command, PoseSample, Reference, State
 from tubefly.world.forest import WorldGeometry
 
@@ -100,6 +101,15 @@ def _disturbance(dist: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
 
 
 _DISTURBANCES = (NoDisturbance, ConstantDisturbance, SineDisturbance, StepDisturbance, DrydenGusts)
+
+
+def _full_speed(source: Any) -> Any:
+    """The mission behind a slowed clock that has never slowed (its times are t itself)."""
+    if type(source) is SlowDownReference:
+        untouched = source._r0 == source._r1 == 1.0 and source._pending is None
+        if untouched and source._t0 == 0.0 and source._tau0 == 0.0:
+            return source.inner
+    return source
 
 
 def _count(every: int, first: int, last: int) -> int:
@@ -323,6 +333,11 @@ class CompiledLoop:
         source = self.flight.reference
         ticks = range(k, last + 1, ctrl)
         table = np.empty((len(ticks), 17))
+        mission = mission_parameters(_full_speed(source))
+        if mission is not None:  # a hover or track mission: compiled, the same bits
+            track, par, start = mission
+            mission_table(track, par, start, np.arange(k, last + 1, ctrl) * dt, table)
+            return table
         for row, tick in zip(table, ticks, strict=True):
             r = source.reference(tick * dt)
             row[0:3] = r.position
