@@ -129,3 +129,13 @@ def test_mission_table_is_the_reference(name: str) -> None:
             [r.position, r.velocity, r.acceleration, r.jerk, r.snap, [r.yaw, r.yaw_rate]]
         )
         assert np.array_equal(row, want), t
+
+
+def test_one_kernel_for_every_covered_flight() -> None:
+    """Worlds, missions and every shipped wind share one compiled loop (no recompiles)."""
+    from tubefly.sim import kernel
+
+    for kind in ("none", "constant", "sine", "steps", "gusts"):
+        Flight(load_scenario("hover", mission={"hold_s": 0.5}, disturbance={"kind": kind})).run()
+    Flight(load_scenario("world1", timeout_s=1.5)).run()
+    assert len(kernel.fly_ticks.signatures) == 1

@@ -79,7 +79,10 @@ def not_covered(flight: Flight) -> str | None:
 
 
 def _disturbance(dist: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """(kind, parameters, vectors, times) of a shipped profile for ``disturbance_at``."""
+    """(kind, parameters, vectors, times) of a shipped profile for ``disturbance_at``.
+
+    Writable copies: numba compiles a kernel of its own for read-only arrays.
+    """
     par = np.zeros(7)
     par[K.DP_PERIOD] = np.nan
     times = np.zeros(1)
@@ -95,9 +98,9 @@ def _disturbance(dist: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     if type(dist) is StepDisturbance:
         if dist._period_s is not None:
             par[K.DP_PERIOD] = dist._period_s
-        return K.D_STEPS, par, np.ascontiguousarray(dist._vectors), dist._times_array.copy()
+        return K.D_STEPS, par, np.array(dist._vectors), np.array(dist._times_array)
     par[K.DP_INV_DT], par[K.DP_EPS], par[K.DP_LAST] = dist._inv_dt, _INDEX_EPS, dist._last
-    return K.D_DRYDEN, par, np.ascontiguousarray(dist._values), times
+    return K.D_DRYDEN, par, np.array(dist._values), times
 
 
 _DISTURBANCES = (NoDisturbance, ConstantDisturbance, SineDisturbance, StepDisturbance, DrydenGusts)
@@ -172,7 +175,9 @@ class CompiledLoop:
             w = fl.world
             if fl.perception is not None:  # a world mission flies to the goal
                 self.goal = np.asarray(w.goal, dtype=float).copy()
-            self.geometry = (*w.geometry.args, w.bounds_min, w.bounds_max)
+            # writable copies: numba compiles a kernel of its own for read-only arrays
+            arrays = (*w.geometry.args, w.bounds_min, w.bounds_max)
+            self.geometry = tuple(np.require(a, requirements="W") for a in arrays)
         else:
             g = WorldGeometry.build(np.zeros((0, 4)), lo, hi)
             self.geometry = (*g.args, lo, hi)
