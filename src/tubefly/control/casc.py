@@ -48,21 +48,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from tubefly.control.sliding import (
-    b_inv_rate_composite,
-    boundary_layer_distance,
-    control_bracket,
-    control_law,
-    euler_step,
-    gain_for_moving_layer,
-    l_rate_composite,
-    prediction_error,
-    rate_limit_phi,
-    robust_gain,
-    sliding_variable,
-    tracking_error,
-    uncertainty_budget,
-)
 from tubefly.errors import ConfigError
 from tubefly.params import NominalVehicle
 from tubefly.types import GRAVITY_MPS2, Reference, State
@@ -247,6 +232,171 @@ def _outside_layer(x: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def _clip(v: float, lo: float, hi: float) -> float:
+    """np.minimum(np.maximum(v, lo), hi) on scalars (numpy's NaN rules)."""
+    return np.minimum(np.maximum(v, lo), hi)
+
+
+@njit(cache=True)
+def _euler(theta: float, rate: float, dt: float, lo: float, hi: float) -> float:
+    """sliding.euler_step on scalars: project_rate, the step, the clamp."""
+    if (theta >= hi and rate > 0.0) or (theta <= lo and rate < 0.0):
+        rate = 0.0 * rate
+    return _clip(theta + dt * rate, lo, hi)
+
+
+@njit(cache=True)
+def casc_update(
+    x: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    quat: np.ndarray,
+    acceleration: np.ndarray,
+    ref_position: np.ndarray,
+    ref_velocity: np.ndarray,
+    ref_acceleration: np.ndarray,
+    dt: float,
+    lam: np.ndarray,
+    K: np.ndarray,
+    drag_nominal: np.ndarray,
+    rates: np.ndarray,
+    limits: np.ndarray,
+    filters: np.ndarray,
+    budget: np.ndarray,
+    a_out: np.ndarray,
+) -> None:
+    """:func:`casc_step` in place: the state ``x`` updated, the specific thrust in ``a_out``.
+
+    The same operations on each axis as the array expressions of :func:`casc_step` and
+    the ``sliding`` laws it calls (eqs. (3), (5), (8), (10)-(16)), in their order, as
+    scalar loops: the flight loop's hot path, without its thirty-odd temporary arrays
+    (``tests/unit/test_casc.py`` checks the two against each other bit for bit).
+    """
+    gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max = (
+        rates[0],
+        rates[1],
+        rates[2],
+        rates[3],
+        rates[4],
+    )
+    speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
+    Y = np.empty(3)  # regressor of (7), Y_i = -|v| v_i
+    f_bar = np.empty(3)
+    for i in range(3):
+        Y[i] = -speed * velocity[i]
+        f_bar[i] = drag_nominal[i] * Y[i]
+    f_bar[2] -= GRAVITY_MPS2
+    b0 = B_INV
+    l0, af0, yf0, uf0, ul0 = L_HAT.start, ACCEL_F.start, Y_F.start, U_F.start, U_LAGGED.start
+    if dt > 0.0:
+        # composite adaptation (14)-(16) over the last period, with filtered signals
+        qw, qx, qy, qz = quat[0], quat[1], quat[2], quat[3]
+        z_body = np.array(
+            [2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)]
+        )
+        collective = x[COLLECTIVE] if np.isfinite(x[COLLECTIVE]) else x[U] @ z_body
+        c_esc = dt / (filters[1] + dt)
+        alpha = dt / (filters[0] + dt)
+        for i in range(3):
+            x[ul0 + i] += c_esc * (collective * z_body[i] - x[ul0 + i])
+            x[af0 + i] += alpha * ((acceleration[i] - f_bar[i]) - x[af0 + i])
+            x[yf0 + i] += alpha * (Y[i] - x[yf0 + i])
+            x[uf0 + i] += alpha * (x[ul0 + i] - x[uf0 + i])
+        b_inv = x[b0]
+        b_rate = 0.0
+        e_p = np.empty(3)
+        l_rate = np.empty(3)
+        for i in range(3):
+            yf = x[yf0 + i]
+            e_p[i] = b_inv * (x[af0 + i] - 0.0) - (0.0 + x[l0 + i] * yf) - x[uf0 + i]
+            s_i, phi_i = x[S.start + i], x[PHI.start + i]
+            s_delta = s_i - np.minimum(np.maximum(s_i, -phi_i), phi_i)
+            b_rate += -gamma_b * x[U_R.start + i] * s_delta + (
+                -gamma_pb * (x[af0 + i] - 0.0) * e_p[i]
+            )
+            l_rate[i] = gamma_c * yf * s_delta + gamma_pc * yf * e_p[i]
+        x[b0] = _euler(b_inv, b_rate, dt, limits[0], limits[1])
+        for i in range(3):
+            x[l0 + i] = _euler(x[l0 + i], l_rate[i], dt, limits[2], limits[3])
+            x[E_P.start + i] = e_p[i]
+    else:
+        for i in range(3):
+            x[af0 + i] = acceleration[i] - f_bar[i]
+            x[yf0 + i] = Y[i]
+        for i in range(3):
+            x[uf0 + i] = x[b0] * x[af0 + i] - x[l0 + i] * Y[i]
+            x[ul0 + i] = x[uf0 + i]
+    x[COLLECTIVE] = np.nan
+    # (3); K from the budget (F + D + eta) / beta_min (sliding.uncertainty_budget)
+    b_inv = x[b0]
+    b_lo, b_hi, a_lo, a_hi = budget[0], budget[1], budget[2], budget[3]
+    eps = np.maximum(np.abs(b_hi * b_inv - 1.0), np.abs(b_lo * b_inv - 1.0))
+    beta_min = b_lo * b_inv
+    x_err_dot = np.empty(3)
+    s = np.empty(3)
+    K_use = np.empty(3)
+    for i in range(3):
+        x_err = position[i] - ref_position[i]
+        x_err_dot[i] = velocity[i] - ref_velocity[i]
+        s[i] = x_err_dot[i] + lam[i] * x_err
+        u0 = ref_acceleration[i] - lam[i] * x_err_dot[i] - f_bar[i]
+        l_i = x[l0 + i]
+        lo, hi = b_lo * l_i, b_hi * l_i
+        err = np.maximum(
+            np.maximum(np.abs(a_lo - lo), np.abs(a_lo - hi)),
+            np.maximum(np.abs(a_hi - lo), np.abs(a_hi - hi)),
+        )
+        F_i = (0.0 + err * np.abs(Y[i])) + eps * np.abs(u0)
+        K_use[i] = K[i]
+        if budget[5] > 0.0:
+            K_b = budget[5] * ((F_i + budget[6 + i] + budget[4]) / beta_min)
+            # held at its recent peak, falling at most omega_max * phi_rate_max
+            if dt > 0.0 and budget[9 + i] > 0.0:
+                K_b = max(K_b, x[K_HOLD.start + i] - budget[9 + i] * phi_rate_max * dt)
+            x[K_HOLD.start + i] = K_b
+            K_use[i] = np.maximum(K[i], K_b)
+    # Phi: rate-limited toward its target, never thinner than K / omega_max
+    phi0 = x[PHI].copy()
+    target = x[PHI_TARGET].copy()
+    for i in range(3):
+        omega_max = budget[9 + i]
+        if omega_max > 0.0:
+            floor = K_use[i] / omega_max
+            target[i] = max(target[i], floor)
+            phi0[i] = max(phi0[i], floor)
+    if dt > 0.0:
+        # the exact step of the tube z_dot = -lambda z + Phi, Phi linear over the step;
+        # the power and the exponential as the array expressions evaluate them
+        lam2 = lam**2
+        decay = np.exp(-lam * dt)
+        limit = phi_rate_max * dt
+        for i in range(3):
+            step = np.minimum(np.maximum(target[i] - phi0[i], -phi_rate_max * dt), limit)
+            phi_dot = step / dt
+            z_inf0 = phi0[i] / lam[i] - phi_dot / lam2[i]
+            b = BOUND.start + i
+            x[b] = z_inf0 + phi_dot * dt / lam[i] + (x[b] - z_inf0) * decay[i]
+            x[PHI.start + i] = phi0[i] + step
+            x[PHI_DOT.start + i] = phi_dot
+    else:
+        for i in range(3):
+            x[BOUND.start + i] = np.maximum(x[BOUND.start + i], phi0[i] / lam[i])
+            x[PHI.start + i] = phi0[i]
+    # (5)/(13) with the moving-layer gain (sliding.gain_for_moving_layer)
+    for i in range(3):
+        K_eff = K_use[i] + np.maximum(0.0, -x[PHI_DOT.start + i]) / beta_min
+        z = s[i] / x[PHI.start + i]
+        sat = np.minimum(np.maximum(z, -1.0), 1.0)
+        u_r = ref_acceleration[i] - lam[i] * x_err_dot[i] - f_bar[i] - K_eff * sat
+        u = -(0.0 + x[l0 + i] * Y[i]) + b_inv * u_r
+        x[S.start + i] = s[i]
+        x[U_R.start + i] = u_r
+        x[U.start + i] = u
+        x[K_USED.start + i] = K_eff
+        a_out[i] = u / b_inv  # desired specific thrust a = b_hat u
+
+
+@njit(cache=True)
 def casc_step(
     state: np.ndarray,
     position: np.ndarray,
@@ -275,99 +425,15 @@ def casc_step(
     none).
     ``K`` is the floor of the gain (the gain itself when budget_gain = 0).
     dt = 0 marks the first call: the filters start where the prediction error is zero.
+    The work is :func:`casc_update`'s, on a copy of the state.
     """
     x = state.copy()
-    gamma_b, gamma_pb, gamma_c, gamma_pc, phi_rate_max = (
-        rates[0],
-        rates[1],
-        rates[2],
-        rates[3],
-        rates[4],
-    )
-    speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
-    # regressor of (7): f - f_bar = c . Y, Y_i = -|v| v_i; nominal drag goes in f_bar
-    Y = (-speed * velocity).reshape(3, 1)
-    f_bar = drag_nominal * Y[:, 0]
-    f_bar[2] -= GRAVITY_MPS2
-    l_hat = x[L_HAT].reshape(3, 1)
-    if dt > 0.0:
-        # composite adaptation (14)-(16) over the last period, with filtered signals
-        qw, qx, qy, qz = quat[0], quat[1], quat[2], quat[3]
-        z_body = np.array(
-            [2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)]
-        )
-        # the collective the mixer applied (after its limits), else the commanded one
-        collective = x[COLLECTIVE] if np.isfinite(x[COLLECTIVE]) else x[U] @ z_body
-        u_applied = collective * z_body
-        x[U_LAGGED] += (dt / (filters[1] + dt)) * (u_applied - x[U_LAGGED])
-        alpha = dt / (filters[0] + dt)
-        x[ACCEL_F] += alpha * ((acceleration - f_bar) - x[ACCEL_F])
-        x[Y_F] += alpha * (Y[:, 0] - x[Y_F])
-        x[U_F] += alpha * (x[U_LAGGED] - x[U_F])
-        Y_f = x[Y_F].reshape(3, 1)
-        e_p = prediction_error(l_hat, Y_f, x[B_INV], x[ACCEL_F], 0.0, x[U_F])
-        s_delta = boundary_layer_distance(x[S], x[PHI])
-        b_rate = np.sum(
-            b_inv_rate_composite(x[U_R], s_delta, x[ACCEL_F], 0.0, e_p, gamma_b, gamma_pb)
-        )
-        l_rate = l_rate_composite(Y_f, s_delta, e_p, gamma_c, gamma_pc)
-        x[B_INV] = euler_step(x[B_INV], b_rate, dt, limits[0], limits[1])
-        l_hat = euler_step(l_hat, l_rate, dt, limits[2], limits[3])
-        x[L_HAT] = l_hat[:, 0]
-        x[E_P] = e_p
-    else:
-        x[ACCEL_F] = acceleration - f_bar
-        x[Y_F] = Y[:, 0]
-        x[U_F] = x[B_INV] * x[ACCEL_F] - x[L_HAT] * Y[:, 0]
-        x[U_LAGGED] = x[U_F]
-    x[COLLECTIVE] = np.nan
-    # (3); K from the budget (F + D + eta) / beta_min
-    x_err, x_err_dot = tracking_error(position, velocity, ref_position, ref_velocity)
-    s = sliding_variable(x_err, x_err_dot, lam)
-    u0 = ref_acceleration - lam * x_err_dot - f_bar
-    F_bound, beta_min = uncertainty_budget(
-        Y, u0, l_hat, x[B_INV], budget[2], budget[3], budget[0], budget[1]
-    )
-    K_use = K
-    omega_max = budget[9:12]
-    if budget[5] > 0.0:
-        K_b = budget[5] * robust_gain(F_bound, budget[6:9], budget[4], beta_min)
-        # held at its recent peak, falling at most omega_max * phi_rate_max (more gain is
-        # always admissible): with the Phi floor below, K/Phi stays omega_max instead of
-        # following the noise of u0 (the lambda x~_dot term)
-        for i in range(3):
-            if dt > 0.0 and omega_max[i] > 0.0:
-                K_b[i] = max(K_b[i], x[K_HOLD.start + i] - omega_max[i] * phi_rate_max * dt)
-        x[K_HOLD] = K_b
-        K_use = np.maximum(K, K_b)
-    # Phi: rate-limited toward its target, but never thinner than K / omega_max (the
-    # boundary layer's bandwidth limit); growing is safe at once (|s| <= Phi stays true)
-    phi0 = x[PHI].copy()
-    target = x[PHI_TARGET].copy()
-    for i in range(3):
-        if omega_max[i] > 0.0:
-            floor = K_use[i] / omega_max[i]
-            target[i] = max(target[i], floor)
-            phi0[i] = max(phi0[i], floor)
-    if dt > 0.0:
-        # the exact step of the tube z_dot = -lambda z + Phi, Phi linear over the step
-        phi, phi_dot = rate_limit_phi(phi0, target, phi_rate_max, dt)
-        z_inf0 = phi0 / lam - phi_dot / lam**2
-        x[BOUND] = z_inf0 + phi_dot * dt / lam + (x[BOUND] - z_inf0) * np.exp(-lam * dt)
-        x[PHI] = phi
-        x[PHI_DOT] = phi_dot
-    else:
-        x[BOUND] = np.maximum(x[BOUND], phi0 / lam)
-        x[PHI] = phi0
-    # (5)/(13) with the moving-layer gain
-    K_eff = gain_for_moving_layer(K_use, x[PHI_DOT], beta_min)
-    u_r = control_bracket(ref_acceleration, x_err_dot, f_bar, s, x[PHI], K_eff, lam)
-    u = control_law(l_hat, Y, x[B_INV], u_r)
-    x[S] = s
-    x[U_R] = u_r
-    x[U] = u
-    x[K_USED] = K_eff
-    return u / x[B_INV], x  # desired specific thrust a = b_hat u
+    a = np.empty(3)
+    casc_update(
+        x, position, velocity, quat, acceleration, ref_position, ref_velocity,
+        ref_acceleration, dt, lam, K, drag_nominal, rates, limits, filters, budget, a,
+    )  # fmt: skip
+    return a, x
 
 
 class CascPositionLoop:

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from tubefly.control.attitude import attitude_sliding_control
-from tubefly.control.casc import B_INV, COLLECTIVE, casc_step
+from tubefly.control.casc import B_INV, COLLECTIVE, casc_update
 from tubefly.control.flatness import flat_attitude
 from tubefly.control.mixer import commanded_wrench, mix
 from tubefly.control.pid import pid_position
@@ -143,7 +143,8 @@ def stack_step(
             gains[5],
             gains[6],
         )
-        a, x = casc_step(
+        a = np.empty(3)
+        casc_update(
             loop_state,
             position,
             velocity,
@@ -160,8 +161,8 @@ def stack_step(
             limits,
             filters,
             budget,
+            a,
         )
-        loop_state[:] = x
         k_hat = scal[S_LOOP_MASS] / (4.0 * loop_state[B_INV])
     else:
         a, nxt = pid_position(
