@@ -139,3 +139,6 @@ def test_one_kernel_for_every_covered_flight() -> None:
         Flight(load_scenario("hover", mission={"hold_s": 0.5}, disturbance={"kind": kind})).run()
     Flight(load_scenario("world1", timeout_s=1.5)).run()
     assert len(kernel.fly_ticks.signatures) == 1
+    from tubefly.control.kernel import stack_step
+
+    assert len(stack_step.signatures) == 1  # the standalone controller's and the loop's

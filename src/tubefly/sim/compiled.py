@@ -22,6 +22,7 @@ from tubefly.control.kernel import (
     CMD_THROTTLES,
     CMD_THRUST,
     CMD_THRUST_DESIRED,
+    N_CMD,
 )
 from tubefly.dynamics.disturbance import (
     ConstantDisturbance,
@@ -194,6 +195,9 @@ class CompiledLoop:
             ]
         )
         self.f = np.zeros(K.N_F)
+        self.est, self.d = np.zeros(K.N_EST), np.zeros(3)
+        self.ref, self.cmd = np.zeros(K.N_REF), np.zeros(N_CMD)
+        self.signals = (self.est, self.d, self.ref, self.cmd)
         self.log_meta = np.zeros(1, dtype=np.int64)
         self.log_extra = np.zeros(0 if fl.perception is None else 3)
         diag = 19 if kind == 0 else 3
@@ -302,12 +306,12 @@ class CompiledLoop:
     # ------------------------------------------------------------------ the windows
     def estimate(self) -> State:
         """The estimate of the last control tick (Python's ``estimator.estimate()``)."""
-        e = self.f[K.F_EST]
+        e = self.est
         return State(e[0:3].copy(), e[3:6].copy(), e[6:10].copy(), e[10:13].copy(), e[13:16].copy())
 
     def reference(self) -> Reference:
         """The reference of the last control tick."""
-        r = self.f[K.F_REF]
+        r = self.ref
         return Reference(
             r[0:3].copy(),
             r[3:6].copy(),
@@ -320,7 +324,7 @@ class CompiledLoop:
 
     def command(self) -> Command:
         """The command of the last control tick."""
-        cmd = self.f[K.F_CMD]
+        cmd = self.cmd
         return Command(
             throttles=cmd[CMD_THROTTLES].copy(),
             thrust_N=float(cmd[CMD_THRUST]),
@@ -390,5 +394,5 @@ class CompiledLoop:
             fl.recorder.buffer, self.log_meta, self.log_extra, self.log_consts, self.truth_b,
             self.in_world, self.lo, self.hi, fl.truth.body.radius_m, self.goal,
             fl.scenario.planner.goal_radius_m, self.geometry, self.limit,
-            self.mission_airborne, self.m, self.mp, f,
+            self.mission_airborne, self.m, self.mp, f, self.signals,
         )  # fmt: skip

@@ -28,7 +28,6 @@ from tubefly.control.kernel import (
     CMD_THROTTLES,
     CMD_THRUST,
     KIND_CASC,
-    N_CMD,
     stack_step,
 )
 from tubefly.dynamics.plant import rk4_step
@@ -60,11 +59,11 @@ F_REACT_T = 6  # time of the monitor's reaction, s
 F_REACT_RATE = 7  # the clock rate it asks for (0 or 1)
 F_IMU_USED = 8  # IMU noise rows consumed
 F_POSE_USED = 9  # pose noise rows consumed
-F_EST = slice(10, 26)  # estimate: position, velocity, quat, omega, acceleration
-F_D = slice(26, 29)  # disturbance of the current tick, m/s^2
-F_REF = slice(29, 46)  # reference of the last control tick (17)
-F_CMD = slice(46, 46 + N_CMD)  # command of the last control tick
-N_F = 46 + N_CMD
+N_F = 10
+# the signals carried across calls (``signals``: separate contiguous arrays, so that the
+# compiled steps they feed keep the one specialisation their Python callers compile)
+N_EST = 16  # estimate: position, velocity, quat, omega, acceleration
+N_REF = 17  # reference of the last control tick
 
 # the observer's scalars (ErrorStateObserver attributes) and constants
 O_NOISE_SCALE, O_T_INIT, O_T_LAST_IMU, O_T_LAST_ACCEPTED = range(4)
@@ -208,7 +207,7 @@ def _log_row(
     t: float,
     x: np.ndarray,
     accel: np.ndarray,
-    f: np.ndarray,
+    signals: tuple,
     c: np.ndarray,
     kind: int,
     loop_state: np.ndarray,
@@ -222,18 +221,16 @@ def _log_row(
     row[1:14] = x[0:13]  # position, velocity, quat, omega
     row[14:17] = accel
     row[17:21] = x[13:17]
-    e = f[F_EST]
+    e, d, r, cmd = signals
     row[21:31] = e[0:10]  # est position, velocity, quat
-    r = f[F_REF]
     row[31:40] = r[0:9]
     row[40] = r[15]
-    cmd = f[F_CMD]
     row[41:45] = cmd[CMD_THROTTLES]
     row[45] = cmd[CMD_THRUST]
     row[46:49] = cmd[CMD_MOMENT]
     row[49:53] = c[C_Q_D]
     row[53:56] = c[C_S_ATT]
-    row[56:59] = f[F_D]
+    row[56:59] = d
     row[59] = mass_nominal_over_4 / c[C_K_HAT]
     # the secant thrust gain of the true rotor map (Flight._true_b_inv)
     mass, kf, w_max, idle = truth_b[0], truth_b[1], truth_b[2], truth_b[3]
@@ -312,6 +309,7 @@ def fly_ticks(
     m: np.ndarray,
     mp: np.ndarray,
     f: np.ndarray,
+    signals: tuple,
 ) -> int:
     """Fly from tick ``k`` until tick ``k_stop`` is sensed or the flight ends; EV_* code.
 
@@ -319,18 +317,18 @@ def fly_ticks(
     control phase. ``every``: (IMU, pose, control, log) periods in ticks. ``ref_table``
     holds the reference (17 per row, ``stack_step``'s layout) of the control ticks from
     ``ref_k0`` on. The plant, observer, controller, log and monitor arrays are updated in
-    place; ``f`` (``F_*``) carries the estimate, reference, command and disturbance across
-    calls and says where the kernel stopped.
+    place; ``f`` (``F_*``) says where the kernel stopped; ``signals`` (estimate,
+    disturbance, reference, command) carry the last control tick's across calls.
     """
     imu_every, pose_every, ctrl_every, log_every = every[0], every[1], every[2], every[3]
     t_hist, x_hist, P_hist, u_hist, meta, psd, aux, _r_var = obs
     poles, grid_f, grid_i, cell_start, cell_items, bounds_min, bounds_max = geometry
     scalars, inertia, inertia_inv, drag, motor_xy, spin = plant_args
     mass_nominal_over_4, degraded_after = log_consts[0], log_consts[1]
-    d = f[F_D]
-    est = f[F_EST]
-    cmd = f[F_CMD]
-    ref = f[F_REF]
+    est, d, ref, cmd = signals
+    # the observer gives the acceleration; a run-time True (a literal True would make
+    # stack_step compile a second time for it)
+    has_acceleration = imu_every > 0
     n_imu = int(f[F_IMU_USED])
     n_pose = int(f[F_POSE_USED])
     cap = pending.shape[0]
@@ -395,7 +393,7 @@ def fly_ticks(
                 est[6:10].copy(),
                 est[10:13].copy(),
                 est[13:16].copy(),
-                True,
+                has_acceleration,
                 ref,
                 scal,
                 gains,
@@ -405,7 +403,7 @@ def fly_ticks(
         if k % log_every == 0:
             row = log_meta[0]
             _log_row(
-                log_buf[row], t, x, accel, f, c, kind, loop_state, gains[2],
+                log_buf[row], t, x, accel, signals, c, kind, loop_state, gains[2],
                 mass_nominal_over_4, truth_b, log_extra,
             )  # fmt: skip
             log_meta[0] = row + 1
@@ -430,7 +428,7 @@ def fly_ticks(
         if code != 0:
             row = log_meta[0]
             _log_row(
-                log_buf[row], t, x, accel, f, c, kind, loop_state, gains[2],
+                log_buf[row], t, x, accel, signals, c, kind, loop_state, gains[2],
                 mass_nominal_over_4, truth_b, log_extra,
             )  # fmt: skip
             log_meta[0] = row + 1

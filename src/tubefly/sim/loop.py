@@ -70,7 +70,6 @@ from tubefly.sim.kernel import F_HIT as K_F_HIT
 from tubefly.sim.kernel import F_POLE as K_F_POLE
 from tubefly.sim.kernel import F_REACT_RATE as K_F_REACT_RATE
 from tubefly.sim.kernel import F_REACT_T as K_F_REACT_T
-from tubefly.sim.kernel import F_REF as K_F_REF
 from tubefly.sim.kernel import F_TICK as K_F_TICK
 from tubefly.sim.log import Channel, FlightLog, LogRecorder
 from tubefly.sim.metrics import (
@@ -933,7 +932,7 @@ class Flight:
                     t,
                     int(f[K_F_POLE]),
                     int(f[K_F_HIT]),
-                    f[K_F_REF][0:3].copy(),
+                    compiled.ref[0:3].copy(),
                     compiled.limit,
                 )
             compiled.leave()
