@@ -102,7 +102,9 @@ def disturbance_at(
         return
     if kind == D_SINE:
         if t >= par[DP_START]:
-            out[:] = vectors[0] * math.sin(par[DP_OMEGA] * (t - par[DP_START]) + par[DP_PHASE])
+            sine = math.sin(par[DP_OMEGA] * (t - par[DP_START]) + par[DP_PHASE])
+            for i in range(3):
+                out[i] = vectors[0, i] * sine
         return
     if kind == D_STEPS:
         tau = t - par[DP_START]
@@ -329,6 +331,9 @@ def fly_ticks(
     # the observer gives the acceleration; a run-time True (a literal True would make
     # stack_step compile a second time for it)
     has_acceleration = imu_every > 0
+    q_now, specific, acc_m, gyro_m = np.empty(4), np.empty(3), np.empty(3), np.empty(3)
+    throttle = cmd[CMD_THROTTLES].copy()  # held between control ticks
+    ref_position = ref[0:3].copy()
     n_imu = int(f[F_IMU_USED])
     n_pose = int(f[F_POSE_USED])
     cap = pending.shape[0]
@@ -341,11 +346,17 @@ def fly_ticks(
                     raise IndexError("fly_ticks: fewer IMU noise rows than IMU samples")
                 w = imu_noise[n_imu]
                 n_imu += 1
-                sf = rotate_inverse(x[6:10].copy(), accel - _GRAVITY_W)
-                acc_m = sf + imu_bias[0:3] + imu_par[0] * w[0:3]
-                gyro_m = x[10:13] + imu_bias[3:6] + imu_par[1] * w[3:6]
-                imu_bias[0:3] = imu_bias[0:3] + imu_par[2] * w[6:9]
-                imu_bias[3:6] = imu_bias[3:6] + imu_par[3] * w[9:12]
+                # Imu.sample, element by element (no temporaries)
+                for i in range(4):
+                    q_now[i] = x[6 + i]
+                for i in range(3):
+                    specific[i] = accel[i] - _GRAVITY_W[i]
+                sf = rotate_inverse(q_now, specific)
+                for i in range(3):
+                    acc_m[i] = sf[i] + imu_bias[i] + imu_par[0] * w[i]
+                    gyro_m[i] = x[10 + i] + imu_bias[3 + i] + imu_par[1] * w[3 + i]
+                    imu_bias[i] = imu_bias[i] + imu_par[2] * w[6 + i]
+                    imu_bias[3 + i] = imu_bias[3 + i] + imu_par[3] * w[9 + i]
                 if imu_step(t_hist, x_hist, P_hist, u_hist, meta, t, gyro_m, acc_m, psd, aux):
                     o[O_T_LAST_IMU] = t
             if k % pose_every == 0:
@@ -399,6 +410,10 @@ def fly_ticks(
                 gains,
                 cmd,
             )
+            for i in range(4):
+                throttle[i] = cmd[i]
+            for i in range(3):
+                ref_position[i] = ref[i]
         rate = np.nan
         if k % log_every == 0:
             row = log_meta[0]
@@ -417,12 +432,12 @@ def fly_ticks(
             f[F_TICK] = k
             return EV_END
         rk4_step(
-            x, cmd[CMD_THROTTLES].copy(), d, dt, scalars, inertia, inertia_inv, drag,
+            x, throttle, d, dt, scalars, inertia, inertia_inv, drag,
             motor_xy, spin, work, accel,
         )  # fmt: skip
         t = (k + 1) * dt
         code = _check(
-            x, lo, hi, ref, limit, radius, mission_airborne, in_world, goal, goal_radius,
+            x, lo, hi, ref_position, limit, radius, mission_airborne, in_world, goal, goal_radius,
             poles, grid_f, grid_i, cell_start, cell_items, bounds_min, bounds_max, f,
         )  # fmt: skip
         if code != 0:
@@ -448,7 +463,7 @@ def _check(
     x: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
-    ref: np.ndarray,
+    ref_position: np.ndarray,
     limit: float,
     radius: float,
     mission_airborne: np.ndarray,
@@ -466,7 +481,7 @@ def _check(
 ) -> int:
     """The truth checks after a plant step (Flight._fly's), the code (0: go on)."""
     if not in_world:
-        code = check_mission_state(x, lo, hi, ref[0:3].copy(), limit, radius, mission_airborne)
+        code = check_mission_state(x, lo, hi, ref_position, limit, radius, mission_airborne)
         f[F_POLE] = -1
         f[F_HIT] = _HIT_GROUND
         return code
@@ -481,7 +496,7 @@ def _check(
     f[F_POLE] = pole
     f[F_HIT] = hit
     if code == STATE_OK and limit < np.inf:
-        err = x[0:3] - ref[0:3]
+        err = x[0:3] - ref_position
         if np.dot(err, err) > limit * limit:
             code = STATE_TRACKING_LOST
     return code
