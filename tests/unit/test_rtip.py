@@ -14,7 +14,12 @@ from tubefly.bench.planner import bench_planner
 from tubefly.bench.synthetic import fly_synthetic, random_forest, synthetic_pole_cloud
 from tubefly.config import validated
 from tubefly.errors import ConfigError
-from tubefly.planning.candidates import direction_costs, goal_in_view, sample_directions
+from tubefly.planning.candidates import (
+    direction_costs,
+    direction_speeds,
+    goal_in_view,
+    sample_directions,
+)
 from tubefly.planning.check import check_primitives
 from tubefly.planning.config import VFOV_64X48_DEG, PlannerConfig, PlannerStatus
 from tubefly.planning.memory import CloudMemory, brute_force_distance
@@ -393,7 +398,7 @@ def test_boxed_in_by_a_wall_it_stops_short_of_it() -> None:
         - 0.15
     )
     assert gap >= BUFFER - 0.05
-    assert np.ptp(fl.yaw[fl.t > rest[0] + 0.5]) > 0.3  # scanning at rest
+    assert np.ptp(fl.yaw[fl.t > first]) > 0.3  # it turned to look for a way out
 
 
 @pytest.mark.parametrize(
@@ -554,3 +559,70 @@ def test_the_fence_floor_holds_the_vertical_tube_it_was_given() -> None:
     lo, hi = pl.fence_for(BUFFER)
     assert lo[2] == pytest.approx(floor)
     assert hi[2] == pytest.approx(CFG.z_max_m)  # the ceiling is not the ground's business
+
+
+def test_directions_away_from_the_goal_fly_at_the_away_speed() -> None:
+    """direction_speeds: the cruise speed up to away_angles_deg[0] from the goal, the
+    away speed from away_angles_deg[1] on, monotone between (linear in the cosine)."""
+    cfg = PlannerConfig()
+    full, away = cfg.away_angles_deg
+    angles = np.radians([0.0, full, 0.5 * (full + away), away, 120.0, 180.0])
+    dirs = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(len(angles))])
+    v = direction_speeds(dirs, np.array([1.0, 0.0, 0.0]), 5.0, cfg)
+    assert v[0] == pytest.approx(5.0) and v[1] == pytest.approx(5.0)
+    assert v[3] == pytest.approx(cfg.away_speed_mps) and v[5] == pytest.approx(cfg.away_speed_mps)
+    assert v[1] > v[2] > v[3]
+    mid = (math.cos(angles[2]) - math.cos(angles[3])) / (math.cos(angles[1]) - math.cos(angles[3]))
+    assert v[2] == pytest.approx(cfg.away_speed_mps + mid * (5.0 - cfg.away_speed_mps))
+    # the vertical part of a direction does not count; a slower cruise caps the away speed
+    climb = np.array([[0.6, 0.0, 0.8]])
+    assert direction_speeds(climb, np.array([1.0, 0.0, 0.0]), 5.0, cfg)[0] == pytest.approx(5.0)
+    assert direction_speeds(dirs[-1:], np.array([1.0, 0.0, 0.0]), 1.0, cfg)[0] == pytest.approx(1.0)
+
+
+def test_config_refuses_away_angles_out_of_order() -> None:
+    with pytest.raises(ValueError, match="away_angles_deg"):
+        PlannerConfig(away_angles_deg=(90.0, 60.0))
+
+
+@pytest.mark.parametrize("guide", [False, True])
+def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(guide: bool) -> None:
+    """In a dead end (a wall ahead, walls on both sides) the backup stops the vehicle;
+    at rest it does not hop on short certified paths (a commitment from rest is
+    certified for escape_min_m, less in proportion to the scan's turn so far) but turns
+    until it faces the way out, and flies out of the dead end: slowly without the guide
+    (away from the goal), at speed with it (the guide's way round leads out)."""
+    cfg = CFG.model_copy(update={"guide": guide})
+    ys = np.arange(-2.5, 2.51, 0.35)
+    wall_x = 12.0
+    front = np.column_stack([np.full(len(ys), wall_x), ys, np.full(len(ys), 0.15)])
+    xs = np.arange(2.0, wall_x, 0.35)
+    sides = np.vstack(
+        [np.column_stack([xs, np.full(len(xs), y), np.full(len(xs), 0.15)]) for y in (-2.5, 2.5)]
+    )
+    poles = np.vstack([front, sides])
+    pl = RtipPlanner(cfg, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
+    fl = fly_synthetic(pl, poles, duration_s=20.0, buffer_m=BUFFER, control_hz=60)
+    speed = np.linalg.norm(fl.velocity, axis=1)
+    at = {round(t, 6): k for k, t in enumerate(fl.t)}
+    rest_since, n_rests, commits = None, 0, 0
+    for prev, r in zip(fl.reports, fl.reports[1:], strict=False):
+        k = at[round(r.t_s, 6)]
+        if speed[k] < 1e-6 and rest_since is None and r.t_s > 1.0:
+            rest_since, n_rests = k, n_rests + 1
+        if r.status == PlannerStatus.CRUISE and prev.status != PlannerStatus.CRUISE:
+            if rest_since is not None:
+                turned = abs(fl.yaw[k] - fl.yaw[rest_since])
+                need = cfg.escape_min_m * max(1.0 - turned / (2.0 * math.pi), 0.0)
+                assert r.clear_length_m >= need - 0.05, (r.t_s, r.clear_length_m, need)
+                commits += 1
+        if speed[k] > 1e-6:
+            rest_since = None
+        if r.t_s > 4.0 and fl.position[k, 0] < 2.0:
+            break  # out of the dead end
+    assert commits >= 1 and n_rests <= 2
+    assert fl.position[:, 0][fl.t > 4.0].min() < 2.0  # out, back the way it came
+    back = (fl.position[:, 0] < wall_x - 3.0) & (fl.velocity[:, 0] < 0) & (fl.t > 4.0)
+    top = np.linalg.norm(fl.velocity[back], axis=1).max()
+    # the away speed (per-axis velocity changes between directions overshoot it a little)
+    assert top <= 1.1 * cfg.away_speed_mps if not guide else top > 0.8 * cfg.v_max_mps

@@ -145,17 +145,22 @@ def _cost_sum(
 
 
 def build_candidates(
-    state: np.ndarray, dirs: np.ndarray, config: PlannerConfig, *, speed_mps: float | None = None
+    state: np.ndarray,
+    dirs: np.ndarray,
+    config: PlannerConfig,
+    *,
+    speed_mps: float | np.ndarray | None = None,
 ) -> Segments:
     """Primitives of all candidates from one start state: a batch ``(n, 3, 4)``.
 
     RTIP.md: terminal velocity ``v_f = v_max d``, each axis solved independently in closed
     form (:func:`~tubefly.planning.primitives.velocity_change_segments`). ``state`` is the
     reference ``(p, v, a)`` as a (>= 3, 3) array (m, m/s, m/s^2, W); times are relative
-    to the cycle. ``speed_mps`` replaces ``v_max`` (the goal approach, :func:`approach_speed`).
+    to the cycle. ``speed_mps`` replaces ``v_max``: one speed (the goal approach,
+    :func:`approach_speed`) or one per direction (:func:`direction_speeds`).
     """
-    speed = config.v_max_mps if speed_mps is None else float(speed_mps)
-    vf = speed * dirs
+    speed = config.v_max_mps if speed_mps is None else np.asarray(speed_mps, dtype=float)
+    vf = (speed[:, None] if np.ndim(speed) == 1 else speed) * dirs
     if state.shape[1:] != (3,) or vf.shape[1:] != (3,) or not state.flags.c_contiguous:
         return velocity_change_segments(state[0], state[1], state[2], vf, limits=config.limits)
     # the start state (3,) against n terminal velocities: the compiled kernel directly
@@ -181,6 +186,29 @@ def approach_speed(goal_distance_m: float, config: PlannerConfig) -> float:
     d = max(goal_distance_m - 0.5 * config.goal_radius_m, 0.0)
     v = math.sqrt(config.goal_creep_speed_mps**2 + 2.0 * config.goal_approach_decel_mps2 * d)
     return min(config.v_max_mps, v)
+
+
+def direction_speeds(
+    dirs: np.ndarray, goal_dir: np.ndarray, cruise_mps: float, config: PlannerConfig
+) -> np.ndarray:
+    """Terminal speed of each candidate direction ((n, 3) unit, W), m/s: (n,).
+
+    Not in RTIP.md, which flies every candidate at ``v_max``: a vehicle that had to turn
+    away from the goal (out of a pocket of poles) flew on at 5 m/s, turning at the
+    yaw-rate limit on a 5 m radius, and went back tens of metres before its field of
+    view came round to the goal again (world 1, seed 7: 28 m). Here a direction whose
+    horizontal angle from the goal exceeds ``away_angles_deg[0]`` is flown slower, down
+    to ``away_speed_mps`` from ``away_angles_deg[1]`` on (linear in the cosine): the
+    vehicle turns round where it is. Toward the goal the speed is ``cruise_mps``.
+    """
+    d_xy = dirs[:, :2]
+    g_xy = np.asarray(goal_dir, dtype=float)[:2]
+    norms = np.linalg.norm(d_xy, axis=1) * float(np.linalg.norm(g_xy))
+    cos = np.where(norms > 1e-9, (d_xy @ g_xy) / np.maximum(norms, 1e-12), 1.0)
+    full, away = (math.cos(math.radians(a)) for a in config.away_angles_deg)
+    frac = np.clip((cos - away) / (full - away), 0.0, 1.0)
+    slow = min(config.away_speed_mps, cruise_mps)
+    return slow + frac * (cruise_mps - slow)
 
 
 def subset_segments(seg: Segments, idx: np.ndarray) -> Segments:

@@ -94,6 +94,24 @@ class PlannerConfig(StrictModel):
             curve of this deceleration, m/s^2 (assumed 1.5; not in RTIP.md, see
             :func:`~tubefly.planning.candidates.approach_speed`).
         goal_creep_speed_mps: ... down to this speed at the goal's edge, m/s (assumed 0.7).
+        away_speed_mps: candidates pointing away from the goal fly at most this fast, m/s
+            (assumed 1.5; not in RTIP.md, see
+            :func:`~tubefly.planning.candidates.direction_speeds`).
+        away_angles_deg: ``(full, away)``: horizontal angles from the goal direction, deg,
+            up to which a candidate keeps the cruise speed and from which it flies at
+            ``away_speed_mps`` (linear in the cosine between; assumed (60, 90)).
+        guide: compare the candidates with the direction to a guide point down a
+            cost-to-go over the map (:mod:`tubefly.planning.guide`) instead of the
+            straight line to the goal (assumed True; not in RTIP.md; False: R-TIP's).
+        guide_cell_m: the guide grid's cell, m (assumed 0.25).
+        guide_lookahead_m: the guide point's path length ahead, m (assumed 4).
+        guide_period_s: the cost-to-go is recomputed at most this often, s (0.25).
+        escape_min_m: stuck at rest on a stop, a candidate is taken only if it is
+            certified for at least this length (or to the goal), m, decreasing linearly
+            to 0 as the scan in place turns a full circle (assumed 3; not in RTIP.md: at
+            rest every short hop is feasible, and in a pocket of poles the vehicle
+            hopped to and fro on 0.3-0.5 m paths, or across a dead end, instead of
+            turning to see the way out).
         yaw_rate_max_radps: yaw rate limit, rad/s (1).
         yaw_gain_per_s: yaw rate per rad of heading error below the limit, 1/s (assumed 2).
         yaw_min_speed_mps: below this horizontal speed the heading is held, m/s (assumed
@@ -173,6 +191,13 @@ class PlannerConfig(StrictModel):
     goal_radius_m: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     goal_approach_decel_mps2: float = Field(1.5, gt=0.0, allow_inf_nan=False)
     goal_creep_speed_mps: float = Field(0.7, gt=0.0, allow_inf_nan=False)
+    away_speed_mps: float = Field(1.5, gt=0.0, allow_inf_nan=False)
+    away_angles_deg: tuple[float, float] = (60.0, 90.0)
+    escape_min_m: float = Field(3.0, ge=0.0, allow_inf_nan=False)
+    guide: bool = True
+    guide_cell_m: float = Field(0.25, gt=0.0, allow_inf_nan=False)
+    guide_lookahead_m: float = Field(4.0, gt=0.0, allow_inf_nan=False)
+    guide_period_s: float = Field(0.25, ge=0.0, allow_inf_nan=False)
     yaw_rate_max_radps: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     yaw_gain_per_s: float = Field(2.0, gt=0.0, allow_inf_nan=False)
     yaw_min_speed_mps: float = Field(0.5, ge=0.0, allow_inf_nan=False)
@@ -211,6 +236,12 @@ class PlannerConfig(StrictModel):
             raise ValueError(f"batch_sizes must be >= 1 (got {self.batch_sizes})")
         if self.trace_min_step_m > self.trace_sample_step_m:
             raise ValueError("trace_min_step_m must be <= trace_sample_step_m")
+        full, away = self.away_angles_deg
+        if not 0.0 <= full < away <= 180.0:
+            raise ValueError(
+                f"away_angles_deg must be (full, away) with 0 <= full < away <= 180 "
+                f"(got {self.away_angles_deg})"
+            )
         return self
 
     @property

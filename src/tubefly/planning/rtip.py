@@ -28,8 +28,8 @@ One planning cycle (:meth:`RtipPlanner.on_cloud`, once per depth frame):
 3. **goal capture**: stop along the path when the stopping distance reaches the goal
    distance; near the goal with the goal out of view, stop and turn toward it.
 4. **sample directions** over the field of view (:func:`sample_directions`), and the
-   goal direction when it is inside it (:func:`goal_in_view`).
-5. **cost** them against the goal (:func:`direction_costs`).
+   goal direction (the guide's, below) when it is inside it (:func:`goal_in_view`).
+5. **cost** them against the goal (:func:`direction_costs`), the guide's direction.
 6. **primitive** of each (:func:`build_candidates`), slower near the goal
    (:func:`approach_speed`).
 7. **check** against the map by (batched) sphere tracing, cut at the first sample not
@@ -104,7 +104,29 @@ Deviations from RTIP.md, and why
   (RTIP.md: the last four clouds, stored at most once a second; a vehicle that turned
   away forgot the poles beside it).
 - Stuck at rest on a stop (every candidate blocked), the vehicle turns in place at the
-  yaw-rate limit to bring new directions into view; R-TIP would wait.
+  yaw-rate limit to bring new directions into view; R-TIP would wait. While it turns, a
+  candidate is taken only if it is certified for ``escape_min_m`` (3 m, or to the
+  goal), less in proportion to the turn so far, anything after a full circle: at rest
+  every short hop is feasible, and in pockets of poles the vehicle hopped to and fro on
+  0.3-0.5 m paths (or across a dead end) for the rest of the flight instead of turning
+  to the way out (the safety sweep's world-2 and thicket timeouts). Stuck near the goal
+  with the goal out of view, the directions in view are searched too (before, only a
+  view of the goal started a search, and a vehicle behind two poles next to it waited).
+- **Guidance** (``guide``, :mod:`tubefly.planning.guide`): the direction costs (step 5)
+  and the goal candidate (step 4) use the direction to a guide point 4 m down a
+  cost-to-go over a grid of the map's points, inflated by the buffer, unknown space
+  free, instead of the straight line to the goal (the same where the map does not
+  lengthen the way). RTIP.md's myopic cost never takes a way round that first leads
+  away from the goal: in the safety sweep vehicles flew along a world's wall away from
+  the goal for 20 s, or went back into a pocket they had left. FASTER and EGO-Planner
+  guide their local planners with a global search the same way; certification is
+  unchanged (the grid only chooses where to look first). ``guide = False`` flies
+  RTIP.md's costs.
+- Candidates pointing away from the goal (from the guide direction) fly slower
+  (:func:`direction_speeds`: from 60 degrees off it, down to ``away_speed_mps`` =
+  1.5 m/s from 90 degrees): at
+  5 m/s a vehicle backing out of a pocket turned on a 5 m radius and flew tens of
+  metres back before its view came round to the goal (world 1, seed 7: 28 m).
 - Phi gives way to the plan (in :class:`~tubefly.sim.loop.Perception`): the layer may
   widen only if the committed plan keeps the larger buffer, and a cycle that could
   commit to nothing asks the Phi law for its thinnest layer.
@@ -139,6 +161,7 @@ from tubefly.planning.candidates import (
     approach_speed,
     build_candidates,
     direction_costs,
+    direction_speeds,
     goal_in_view,
     sample_directions,
     segment_positions,
@@ -152,6 +175,7 @@ from tubefly.planning.config import (
     PlannerStatus,
     PlanReport,
 )
+from tubefly.planning.guide import Guide
 from tubefly.planning.map import DepthView, PlannerMap
 from tubefly.planning.memory import CloudMemory
 from tubefly.planning.primitives import (
@@ -256,6 +280,19 @@ class RtipPlanner:
         lo = np.full(3, -np.inf) if fence is None else np.asarray(fence[0], dtype=float)
         hi = np.full(3, np.inf) if fence is None else np.asarray(fence[1], dtype=float)
         self._box = (lo.reshape(3).copy(), hi.reshape(3).copy())
+        self._guide = (
+            Guide(
+                self.goal,
+                self._box,
+                cell_m=config.guide_cell_m,
+                half_window_m=config.map_keep_radius_m + 2.0,
+                lookahead_m=config.guide_lookahead_m,
+                period_s=config.guide_period_s,
+            )
+            if config.guide
+            else None
+        )
+        self._toward: np.ndarray | None = None  # the last cycle's guide direction (unit)
         takeoff = Primitive.takeoff(
             0.0,
             start,
@@ -278,6 +315,7 @@ class RtipPlanner:
         self._last_dir: np.ndarray | None = None
         self._nothing_free = False  # the last full search found no free candidate
         self._scan_sign = 0.0  # yaw scan direction when stuck at rest (0: not scanning)
+        self._scan_since_s = math.inf  # when the scan in place began
         self.status = PlannerStatus.TAKEOFF
         self._counts = {
             "replans": 0,
@@ -608,6 +646,15 @@ class RtipPlanner:
         to_goal = self.goal - p
         d_goal = float(np.linalg.norm(to_goal))
         g = to_goal / max(d_goal, 1e-9)
+        if self._guide is not None:  # the way round what the map holds (guide.py)
+            pts = None
+            if self._guide.due(t_s):
+                pts = self.memory.points()
+                pts = pts[(pts[:, 2] >= cfg.z_min_m) & (pts[:, 2] <= cfg.z_max_m + buffer_m)]
+            guided = self._guide.direction(t_s, p, pts, buffer_m)
+            if guided is not None:
+                g = guided
+        self._toward = g
         yaw_cam = float(yaw_of(np.asarray(est.quat, dtype=float)))
         dirs = sample_directions(yaw_cam, cfg)
         with_goal = goal_in_view(g, yaw_cam, cfg)
@@ -621,10 +668,21 @@ class RtipPlanner:
         costs = direction_costs(dirs, g, self._last_dir, cfg)
         if with_goal:
             costs[0] = 0.0
-        if not with_goal and d_goal < cfg.sensor_range_m:
-            # the goal is near but out of view: come to rest and turn toward it (yaw)
+        stuck = self._stuck(t_s, state)
+        if not with_goal and d_goal < cfg.sensor_range_m and not stuck:
+            # the goal is near but out of view: come to rest and turn toward it (yaw); stuck
+            # on a stop (scanning), the directions in view are searched, for a way round
             return self._stop_to_turn(t_s, state), _Search(), False
-        cands = build_candidates(state, dirs, cfg, speed_mps=approach_speed(d_goal, cfg))
+        speeds = direction_speeds(dirs, g, approach_speed(d_goal, cfg), cfg)
+        cands = build_candidates(state, dirs, cfg, speed_mps=speeds)
+        # stuck at rest, a short hop is no way out: a candidate must be certified for
+        # escape_min_m (or to the goal), less as the scan in place turns, nothing after
+        # a full circle (a dead end's way out is behind it; across it is a short hop)
+        min_clear = 0.0
+        if stuck:
+            turned = max(t_s - self._scan_since_s, 0.0) * cfg.yaw_rate_max_radps
+            min_clear = cfg.escape_min_m * max(1.0 - turned / (2.0 * math.pi), 0.0)
+            min_clear = min(min_clear, max(d_goal - 0.5 * cfg.goal_radius_m, 0.0))
         # the range that can be certified (a sample's disc must lie within the camera's
         # range), past the goal too: a goal stop may run beyond it
         length = max(cfg.sensor_range_m - self._observed_margin(buffer_m), 1.0)
@@ -655,7 +713,9 @@ class RtipPlanner:
         # tolerance above, or a vehicle shifted there): candidates may not get closer
         start_clear = float(self.memory.distance(p[None, :], buffer_m + 1.0)[0])
         check_buffer = min(buffer_m, max(start_clear - 1e-3, 0.0))
-        search = self._search(cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length)
+        search = self._search(
+            cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length, min_clear
+        )
         if search.chosen == -1:  # keep the current primitive
             return False, search, False
         extends = t_s + search.backup_rel > self._branch_s + cfg.replan_min_gain_s
@@ -685,10 +745,25 @@ class RtipPlanner:
             self.status = PlannerStatus.CRUISE
             return True, search, False
         if plan_ok:
+            if self.status is PlannerStatus.CRUISE and self._at_rest(t_s, state):
+                # at rest at the end of its plan (a goal stop or a stop to turn) with no
+                # way on: stuck, so the scan in place begins (it would wait forever)
+                self.status = PlannerStatus.BACKUP_STOP
             return False, search, True  # the certified plan (and its backup) goes on
         # the map changed under the plan: R-TIP's emergency stop, uncertified
         stopped = self._emergency_stop(t_s, state, cands, dirs, search, buffer_m)
         return stopped, search, True
+
+    def _stuck(self, t_s: float, state: np.ndarray) -> bool:
+        """Whether the vehicle rests at the end of a stop (its backup or an emergency one)."""
+        return self.status in (
+            PlannerStatus.EMERGENCY_STOP,
+            PlannerStatus.BACKUP_STOP,
+        ) and self._at_rest(t_s, state)
+
+    def _at_rest(self, t_s: float, state: np.ndarray) -> bool:
+        """Whether the reference rests at the end of the primitive in force."""
+        return t_s >= self.primitive.end_s and float(np.linalg.norm(state[1])) < 1e-3
 
     def _observed_margin(self, buffer_m: float) -> float:
         """The disc around a sample that must be seen free for it to be observed, m."""
@@ -813,6 +888,7 @@ class RtipPlanner:
         cur_cost: float,
         buffer_m: float,
         length: float,
+        min_clear_m: float = 0.0,
     ) -> _Search:
         """Steps 7-8: check candidates in cost order, in batches, and select.
 
@@ -822,8 +898,9 @@ class RtipPlanner:
         along it from its start ends inside the certified length (this replaces
         RTIP.md's "collision closer than ``safe_distance``"). The current primitive is
         kept (``keep_current``, already re-checked by :meth:`plan_clear`) unless a
-        cheaper candidate is free, so only those are then checked. The goal candidate
-        (index 0 when ``with_goal``) is always in the first batch (the clear-path Phi
+        cheaper candidate is free, so only those are then checked. A candidate certified for
+        less than ``min_clear_m`` is infeasible (stuck at rest: ``escape_min_m``). The goal
+        candidate (index 0 when ``with_goal``) is always in the first batch (the clear-path Phi
         law needs to know whether it is free). After a search that found no free
         candidate, and while stopping, all candidates are checked in one batch.
         """
@@ -849,6 +926,8 @@ class RtipPlanner:
                 fence=fence,
             )
             total = candidate_costs(costs[sel], res, config=self.config)
+            if min_clear_m > 0.0:
+                total = np.where(res.clear_m >= min_clear_m, total, np.inf)
             out.n_checked += len(sel)
             if self.record_checks:
                 self._checked.append(
@@ -923,14 +1002,11 @@ class RtipPlanner:
         """
         cfg = self.config
         yaw_now, _ = self._yaws[-1].at(t_s)
-        stuck = (
-            self.status in (PlannerStatus.EMERGENCY_STOP, PlannerStatus.BACKUP_STOP)
-            and t_s >= self.primitive.end_s
-            and float(np.linalg.norm(velocity)) < 1e-3
-        )
+        stuck = self._stuck(t_s, self.reference_state(t_s))
         p = self.reference_state(t_s)[0]
         to_goal = self.goal - p
-        goal_heading = math.atan2(to_goal[1], to_goal[0])
+        toward = to_goal if self._toward is None else self._toward
+        goal_heading = math.atan2(toward[1], toward[0])
         turn = (
             self.status is PlannerStatus.CRUISE
             and float(np.linalg.norm(velocity)) < 1e-3
@@ -944,12 +1020,13 @@ class RtipPlanner:
             seg = YawSegment(t_s, yaw_now, rate, t_s + err / rate)
         elif stuck:
             if self._scan_sign == 0.0:
-                err = wrap_angle(math.atan2(self.goal[1] - p[1], self.goal[0] - p[0]) - yaw_now)
+                err = wrap_angle(goal_heading - yaw_now)
                 self._scan_sign = 1.0 if err >= 0.0 else -1.0
+                self._scan_since_s = float(t_s)
             rate = self._scan_sign * cfg.yaw_rate_max_radps
             seg = YawSegment(t_s, yaw_now, rate, t_s + 0.5)
         else:
-            self._scan_sign = 0.0
+            self._scan_sign, self._scan_since_s = 0.0, math.inf
             seg = yaw_segment(t_s, yaw_now, velocity, cfg)
         if self._yaw_from[-1] == t_s:
             self._yaws[-1] = seg

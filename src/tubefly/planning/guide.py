@@ -1,0 +1,230 @@
+"""Guidance for R-TIP's costs: the way round what the map has seen, toward the goal.
+
+Not in RTIP.md, whose costs compare each candidate with the straight line to the goal:
+with a field of view of 60 degrees, a vehicle that meets a row of poles or a pocket
+turns the way that costs least *now*, and a way round that first leads away from the
+goal is never taken (in the safety sweep, vehicles flew along a world's wall away from
+the goal for 20 s, or hopped inside pockets until the timeout). As FASTER (Tordesillas
+et al. 2019) and EGO-Planner do with a global search on the map, a cost-to-go is
+computed over a grid around the vehicle (:func:`cost_to_go`: Dijkstra, 8-connected)
+with the kept obstacle points inflated by the buffer and unknown space free
+(optimistic: certification stays the local planner's, exact); the candidates' costs
+then compare them with the direction to a point ``guide_lookahead_m`` down that field
+(:class:`Guide`), instead of with the straight line. In the open the two are the same.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+from numba import njit
+
+_SQRT2 = math.sqrt(2.0)
+
+
+@njit(cache=True)
+def rasterize_blocked(
+    points_xy: np.ndarray,
+    lo_x: float,
+    lo_y: float,
+    cell_m: float,
+    nx: int,
+    ny: int,
+    radius_m: float,
+) -> np.ndarray:
+    """Cells ((nx, ny) uint8, 1 = blocked) whose centre is within ``radius_m`` of a point."""
+    out = np.zeros((nx, ny), dtype=np.uint8)
+    reach = math.ceil(radius_m / cell_m)
+    r2 = radius_m * radius_m
+    for k in range(points_xy.shape[0]):
+        px, py = points_xy[k, 0], points_xy[k, 1]
+        ci = math.floor((px - lo_x) / cell_m)
+        cj = math.floor((py - lo_y) / cell_m)
+        for i in range(max(ci - reach, 0), min(ci + reach + 1, nx)):
+            dx = lo_x + (i + 0.5) * cell_m - px
+            for j in range(max(cj - reach, 0), min(cj + reach + 1, ny)):
+                dy = lo_y + (j + 0.5) * cell_m - py
+                if dx * dx + dy * dy <= r2:
+                    out[i, j] = 1
+    return out
+
+
+@njit(cache=True)
+def cost_to_go(blocked: np.ndarray, seed: np.ndarray, cell_m: float) -> np.ndarray:
+    """Least path length (m) from each free cell to the cheapest seed, (nx, ny).
+
+    Dijkstra on the 8-connected grid of free cells (a diagonal step costs sqrt 2 cells,
+    and may not cut the corner of a blocked cell); ``seed`` holds each source cell's
+    starting cost (inf elsewhere): the goal's cell 0, the window's edge its straight
+    distance to the goal. inf where no seed is reachable. Hand-written: scipy's csgraph
+    would need the grid's graph built for every call.
+    """
+    nx, ny = blocked.shape
+    cost = np.full((nx, ny), np.inf)
+    heap = [(0.0, 0)]
+    heap.pop()
+    for i in range(nx):
+        for j in range(ny):
+            if blocked[i, j] == 0 and seed[i, j] < np.inf:
+                cost[i, j] = seed[i, j]
+                heapq.heappush(heap, (seed[i, j], i * ny + j))
+    while len(heap) > 0:
+        c, idx = heapq.heappop(heap)
+        i, j = idx // ny, idx % ny
+        if c > cost[i, j]:
+            continue
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                if di == 0 and dj == 0:
+                    continue
+                a, b = i + di, j + dj
+                if a < 0 or b < 0 or a >= nx or b >= ny or blocked[a, b] != 0:
+                    continue
+                if di != 0 and dj != 0 and (blocked[i + di, j] != 0 or blocked[i, j + dj] != 0):
+                    continue
+                step = cell_m * (_SQRT2 if di != 0 and dj != 0 else 1.0)
+                if c + step < cost[a, b]:
+                    cost[a, b] = c + step
+                    heapq.heappush(heap, (c + step, a * ny + b))
+    return cost
+
+
+@njit(cache=True)
+def descend(cost: np.ndarray, i: int, j: int, n_steps: int) -> tuple[int, int]:
+    """The cell reached from ``(i, j)`` by ``n_steps`` steps to the cheapest neighbour."""
+    nx, ny = cost.shape
+    for _ in range(n_steps):
+        best, bi, bj = cost[i, j], i, j
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a, b = i + di, j + dj
+                if 0 <= a < nx and 0 <= b < ny and cost[a, b] < best:
+                    best, bi, bj = cost[a, b], a, b
+        if bi == i and bj == j:
+            break
+        i, j = bi, bj
+    return i, j
+
+
+class Guide:
+    """The guidance direction of one planner (:mod:`tubefly.planning.guide`).
+
+    Args:
+        goal: (3,) goal, m, W.
+        box: ``(lo, hi)`` (3,) geofence corners, m, W (infinite: no walls).
+        cell_m: grid cell, m.
+        half_window_m: the grid spans this on each side of the vehicle, m.
+        lookahead_m: the guide point's path length down the field, m.
+        period_s: the field is recomputed at most this often, s (between, it is reused).
+    """
+
+    def __init__(
+        self,
+        goal: np.ndarray,
+        box: tuple[np.ndarray, np.ndarray],
+        *,
+        cell_m: float,
+        half_window_m: float,
+        lookahead_m: float,
+        period_s: float,
+    ) -> None:
+        self.goal = np.asarray(goal, dtype=float).reshape(3)
+        self.box = box
+        self.cell_m = float(cell_m)
+        self.half_window_m = float(half_window_m)
+        self.lookahead_m = float(lookahead_m)
+        self.period_s = float(period_s)
+        self._t_field = -math.inf
+        self._field: np.ndarray | None = None
+        self._free = np.zeros((0, 0))
+        self._origin = np.zeros(2)
+
+    def _update(self, position: np.ndarray, points: np.ndarray, buffer_m: float) -> None:
+        """Recompute the cost-to-go over the window around ``position``."""
+        c, w = self.cell_m, self.half_window_m
+        lo, hi = self.box
+        x0 = max(position[0] - w, lo[0] + buffer_m) if np.isfinite(lo[0]) else position[0] - w
+        y0 = max(position[1] - w, lo[1] + buffer_m) if np.isfinite(lo[1]) else position[1] - w
+        x1 = min(position[0] + w, hi[0] - buffer_m) if np.isfinite(hi[0]) else position[0] + w
+        y1 = min(position[1] + w, hi[1] - buffer_m) if np.isfinite(hi[1]) else position[1] + w
+        nx, ny = max(int((x1 - x0) / c), 1), max(int((y1 - y0) / c), 1)
+        # slightly optimistic (half a cell): the grid guides, the certification is exact
+        radius = max(buffer_m - 0.5 * c, 0.0)
+        xy = np.ascontiguousarray(points[:, :2], dtype=float)
+        blocked = rasterize_blocked(xy, x0, y0, c, nx, ny, radius)
+        cx = x0 + (np.arange(nx) + 0.5) * c
+        cy = y0 + (np.arange(ny) + 0.5) * c
+        seed = np.full((nx, ny), np.inf)
+        ring = np.zeros((nx, ny), dtype=bool)
+        # the window's edges where it is not the fence: beyond is unknown, hence free
+        if x0 - c < position[0] - w + 1e-9:
+            ring[0, :] = True
+        if x1 + c > position[0] + w - 1e-9:
+            ring[-1, :] = True
+        if y0 - c < position[1] - w + 1e-9:
+            ring[:, 0] = True
+        if y1 + c > position[1] + w - 1e-9:
+            ring[:, -1] = True
+        dist = np.hypot(cx[:, None] - self.goal[0], cy[None, :] - self.goal[1])
+        seed[ring] = dist[ring]
+        gi = int((self.goal[0] - x0) // c)
+        gj = int((self.goal[1] - y0) // c)
+        if 0 <= gi < nx and 0 <= gj < ny:
+            # the goal's own neighbourhood (it may lie within the buffer of a pole)
+            near = dist <= max(c, 0.5)
+            seed[near] = dist[near]
+        self._field = cost_to_go(blocked, seed, c)
+        # the same without obstacles: where the map does not lengthen the way, the
+        # straight line (R-TIP's) is the guide
+        self._free = cost_to_go(np.zeros_like(blocked), seed, c)
+        self._origin = np.array([x0, y0])
+
+    def due(self, t_s: float) -> bool:
+        """Whether the next :meth:`direction` at ``t_s`` recomputes the field."""
+        return self._field is None or t_s - self._t_field >= self.period_s - 1e-9
+
+    def direction(
+        self, t_s: float, position: np.ndarray, points: np.ndarray | None, buffer_m: float
+    ) -> np.ndarray | None:
+        """Unit (3,) direction from ``position`` toward the guide point, or None.
+
+        ``points`` ((n, 3) m, W: the map's obstacle points) are needed only when the
+        field is :meth:`due`. None where the map does not lengthen the way to the
+        goal, or the field gives none (the vehicle's neighbourhood unreachable, or the
+        guide point on the vehicle): the caller then uses the straight line.
+        """
+        p = np.asarray(position, dtype=float)
+        if self.due(t_s):
+            assert points is not None
+            self._update(p, points, buffer_m)
+            self._t_field = float(t_s)
+        field = self._field
+        assert field is not None
+        c = self.cell_m
+        nx, ny = field.shape
+        i = int((p[0] - self._origin[0]) // c)
+        j = int((p[1] - self._origin[1]) // c)
+        # the vehicle's cell may be blocked on the grid (within a cell of the buffer):
+        # start from the cheapest reachable cell next to it
+        best, bi, bj = math.inf, -1, -1
+        for a in range(max(i - 2, 0), min(i + 3, nx)):
+            for b in range(max(j - 2, 0), min(j + 3, ny)):
+                if field[a, b] < best:
+                    best, bi, bj = float(field[a, b]), a, b
+        if not np.isfinite(best):
+            return None
+        if 0 <= i < nx and 0 <= j < ny and field[i, j] <= self._free[i, j] + 1e-6:
+            return None  # nothing in the way: the straight line
+        si, sj = descend(field, bi, bj, max(round(self.lookahead_m / c), 1))
+        target = self._origin + (np.array([si, sj]) + 0.5) * c
+        d_xy = target - p[:2]
+        n_xy = float(np.linalg.norm(d_xy))
+        if n_xy < 0.5 * c:
+            return None
+        to_goal = self.goal - p
+        d_goal = float(np.linalg.norm(to_goal))
+        dz = float(to_goal[2]) * min(1.0, n_xy / max(d_goal, 1e-9))
+        v = np.array([d_xy[0], d_xy[1], dz])
+        return v / float(np.linalg.norm(v))

@@ -1,0 +1,75 @@
+"""The planner's guidance (planning/guide.py): the cost-to-go and the guide direction."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tubefly.planning.guide import Guide, cost_to_go, descend, rasterize_blocked
+
+BOX = (np.array([-5.0, -10.0, 0.0]), np.array([60.0, 10.0, 5.0]))
+
+
+def guide(goal=(30.0, 0.0, 1.5)) -> Guide:
+    return Guide(
+        np.array(goal), BOX, cell_m=0.25, half_window_m=14.0, lookahead_m=4.0, period_s=0.0
+    )
+
+
+def test_cost_to_go_on_a_free_grid_is_the_octile_distance() -> None:
+    blocked = np.zeros((20, 30), dtype=np.uint8)
+    seed = np.full(blocked.shape, np.inf)
+    seed[3, 4] = 0.0
+    cost = cost_to_go(blocked, seed, 0.5)
+    di, dj = np.abs(np.arange(20)[:, None] - 3), np.abs(np.arange(30)[None, :] - 4)
+    octile = 0.5 * (np.maximum(di, dj) + (math.sqrt(2.0) - 1.0) * np.minimum(di, dj))
+    np.testing.assert_allclose(cost, octile, rtol=0, atol=1e-12)
+
+
+def test_cost_to_go_goes_round_a_wall_and_never_through_it() -> None:
+    blocked = np.zeros((21, 21), dtype=np.uint8)
+    blocked[10, 0:18] = 1  # a wall along j with a gap at j = 18..20
+    seed = np.full(blocked.shape, np.inf)
+    seed[20, 0] = 0.0
+    cost = cost_to_go(blocked, seed, 1.0)
+    assert np.all(np.isinf(cost[blocked == 1]))
+    # from (0, 0) the way runs through the gap: at least down to j = 18 and back
+    assert cost[0, 0] >= 18 + 18 - 1e-9
+    i, j = descend(cost, 0, 0, 200)
+    assert (i, j) == (20, 0)
+
+
+def test_rasterize_marks_the_disc_of_each_point() -> None:
+    pts = np.array([[1.0, 1.0]])
+    b = rasterize_blocked(pts, 0.0, 0.0, 0.1, 20, 20, 0.3)
+    cx = (np.arange(20) + 0.5) * 0.1
+    inside = np.hypot(cx[:, None] - 1.0, cx[None, :] - 1.0) <= 0.3
+    np.testing.assert_array_equal(b.astype(bool), inside)
+
+
+def test_in_the_open_the_guide_is_the_straight_line() -> None:
+    assert guide().direction(0.0, np.array([0.0, 0.0, 1.5]), np.zeros((0, 3)), 0.5) is None
+
+
+def test_a_wall_across_the_way_turns_the_guide_toward_its_end() -> None:
+    """A wall at x = 5 from y = -8 to y = 2: the way to the goal at (30, 0) runs round its
+    end at y = 2, so the guide from (0, 0) points left (+y), not straight on."""
+    ys = np.arange(-8.0, 2.0, 0.05)
+    wall = np.column_stack([np.full(len(ys), 5.0), ys, np.full(len(ys), 1.0)])
+    d = guide().direction(0.0, np.array([0.0, 0.0, 1.5]), wall, 0.5)
+    assert d is not None
+    assert d[1] > 0.3 and d[0] > 0.0
+    assert np.linalg.norm(d) == pytest.approx(1.0)
+    # mirrored, the guide turns the other way
+    mirrored = wall * np.array([1.0, -1.0, 1.0])
+    d2 = guide().direction(0.0, np.array([0.0, 0.0, 1.5]), mirrored, 0.5)
+    assert d2 is not None and d2[1] < -0.3
+
+
+def test_walled_in_the_guide_gives_way_to_the_straight_line() -> None:
+    """No way out of the window's grid: None (the caller flies R-TIP's costs)."""
+    th = np.linspace(0.0, 2.0 * math.pi, 400)
+    ring = np.column_stack([2.0 * np.cos(th), 2.0 * np.sin(th), np.ones(len(th))])
+    assert guide().direction(0.0, np.array([0.0, 0.0, 1.5]), ring, 0.5) is None
