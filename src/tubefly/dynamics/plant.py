@@ -34,7 +34,7 @@ P_MASS, P_KF, P_KAPPA, P_WMAX, P_IDLE, P_TAU, P_EFF = range(7)
 N_SCALARS = P_EFF + 4
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined into rk4_step: no per-call reference counts
 def derivative_into(
     x: np.ndarray,
     throttle: np.ndarray,
@@ -139,17 +139,17 @@ def rk4_step(
     """
     n = x.shape[0]
     k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-    args = (scalars, inertia, inertia_inv, drag, motor_xy, spin)
-    derivative_into(x, throttle, disturbance, *args, k1)
+    p, J, J_inv, c = scalars, inertia, inertia_inv, drag
+    derivative_into(x, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k1)
     for i in range(n):
         xs[i] = x[i] + 0.5 * dt * k1[i]
-    derivative_into(xs, throttle, disturbance, *args, k2)
+    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k2)
     for i in range(n):
         xs[i] = x[i] + 0.5 * dt * k2[i]
-    derivative_into(xs, throttle, disturbance, *args, k3)
+    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k3)
     for i in range(n):
         xs[i] = x[i] + dt * k3[i]
-    derivative_into(xs, throttle, disturbance, *args, k4)
+    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k4)
     grounded = on_ground(x, k1)
     for i in range(3):
         accel[i] = 0.0 if grounded else k1[3 + i]
