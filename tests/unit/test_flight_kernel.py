@@ -7,6 +7,9 @@ every summary key must be equal (the planner's wall-clock latency aside).
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -132,13 +135,19 @@ def test_mission_table_is_the_reference(name: str) -> None:
 
 
 def test_one_kernel_for_every_covered_flight() -> None:
-    """Worlds, missions and every shipped wind share one compiled loop (no recompiles)."""
-    from tubefly.sim import kernel
-
-    for kind in ("none", "constant", "sine", "steps", "gusts"):
-        Flight(load_scenario("hover", mission={"hold_s": 0.5}, disturbance={"kind": kind})).run()
-    Flight(load_scenario("world1", timeout_s=1.5)).run()
-    assert len(kernel.fly_ticks.signatures) == 1
-    from tubefly.control.kernel import stack_step
-
-    assert len(stack_step.signatures) == 1  # the standalone controller's and the loop's
+    """Worlds, missions and every shipped wind share one compiled loop, one controller step
+    and one plant step (no recompiles): counted in a fresh process, where nothing else
+    has called them."""
+    code = """
+from tubefly.control.kernel import stack_step
+from tubefly.dynamics.plant import rk4_step
+from tubefly.sim import kernel
+from tubefly.sim.loop import Flight
+from tubefly.sim.scenario import load_scenario
+for kind in ("none", "constant", "sine", "steps", "gusts"):
+    Flight(load_scenario("hover", mission={"hold_s": 0.5}, disturbance={"kind": kind})).run()
+Flight(load_scenario("world1", timeout_s=1.5)).run()
+print(len(kernel.fly_ticks.signatures), len(stack_step.signatures), len(rk4_step.signatures))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1", "1", "1"]

@@ -199,6 +199,8 @@ class Plant:
 
     def step(self, throttle: np.ndarray, disturbance: np.ndarray, dt: float) -> None:
         """Advance by dt (s) with throttle (4,) in [0, 1] and disturbance (3,) m/s^2, W."""
+        if not disturbance.flags.writeable:  # numba compiles read-only arrays apart: one step
+            disturbance = disturbance.copy()
         rk4_step(self.x, throttle, disturbance, dt, *self._args, self._work, self.acceleration)
 
     def set_rotor_efficiency(self, rotor: int, efficiency: float) -> None:
