@@ -135,9 +135,9 @@ def test_mission_table_is_the_reference(name: str) -> None:
 
 
 def test_one_kernel_for_every_covered_flight() -> None:
-    """Worlds, missions and every shipped wind share one compiled loop, one controller step
-    and one plant step (no recompiles): counted in a fresh process, where nothing else
-    has called them."""
+    """Worlds, missions and every shipped wind share one compiled loop (no recompiles), and
+    the controller and plant steps compile at most once: counted in a fresh process, where
+    nothing else has called them (a covered flight calls them only inside the loop)."""
     code = """
 from tubefly.control.kernel import stack_step
 from tubefly.dynamics.plant import rk4_step
@@ -150,4 +150,7 @@ Flight(load_scenario("world1", timeout_s=1.5)).run()
 print(len(kernel.fly_ticks.signatures), len(stack_step.signatures), len(rk4_step.signatures))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["1", "1", "1"]
+    loops, controller_steps, plant_steps = (int(n) for n in out.stdout.split())
+    assert loops == 1
+    assert controller_steps <= 1
+    assert plant_steps <= 1

@@ -37,7 +37,7 @@ from tubefly.estimation.observer import ErrorStateObserver
 from tubefly.sim import kernel as K  # noqa: N812  (its names read as K.F_*, K.EV_*)
 from tubefly.sim.faults import NEVER, SlowDownReference
 from tubefly.sim.mission import mission_parameters, mission_table
-from tubefly.types import ActuatorMode, Command, PoseSample, Reference, State
+from tubefly.types import ActuatorMode, Command, ImuSample, PoseSample, Reference, State
 from tubefly.world.forest import WorldGeometry
 
 Flight = Any  # tubefly.sim.loop.Flight (which imports this module)
@@ -116,6 +116,16 @@ def _full_speed(source: Any) -> Any:
     return source
 
 
+def _pose_row(pose: PoseSample) -> np.ndarray:
+    """A pose as the kernel keeps it: stamp, arrival, position (3), quat (4)."""
+    return np.concatenate(([pose.stamp_s, pose.arrival_s], pose.position, pose.quat))
+
+
+def _pose_sample(row: np.ndarray) -> PoseSample:
+    """The pose of a kernel row."""
+    return PoseSample(float(row[0]), float(row[1]), row[2:5].copy(), row[5:9].copy())
+
+
 def _count(every: int, first: int, last: int) -> int:
     """How many multiples of ``every`` lie in [first, last]."""
     return 0 if last < first else last // every - (first - 1) // every
@@ -146,7 +156,7 @@ class CompiledLoop:
         self.obs = (ob._t_hist, ob._x_hist, ob._P_hist, ob._u_hist, ob._meta, ob._psd, ob._aux)
         self.obs = (*self.obs, ob._r_var)
         self.o = np.zeros(K.N_O)
-        self.op = np.zeros(8)
+        self.op = np.zeros(K.N_OP)
         self.op[:] = (
             np.nan if ob.pose_latency_s is None else ob.pose_latency_s,
             ob._gate,
@@ -156,6 +166,17 @@ class CompiledLoop:
             ob.degraded_after_s,
             observer_module.NOISE_ADAPT_RATE,
             observer_module.NOISE_SCALE_MAX,
+            ob.init_duration_s,
+        )
+        # the ground initialisation's buffers (a pose arrives every 32 ms: one spare second)
+        n_imu = math.ceil((ob.init_duration_s + 1.0) * ob.imu_rate_hz) + 8
+        self.pre = (
+            np.zeros((n_imu, 6)),
+            np.zeros((256, 9)),
+            np.zeros(2, dtype=np.int64),
+            np.zeros(9),
+            np.zeros(3),
+            np.zeros(6),
         )
         kind, gains, scal, c = fl.controller.compiled_step()  # type: ignore[misc]
         self.kind, self.gains, self.scal, self.c = kind, gains, scal, c
@@ -221,19 +242,7 @@ class CompiledLoop:
             self.pending[i, 5:9] = s.quat
         fl.pose._pending.clear()
         ob = fl.estimator
-        self.o[:] = (
-            ob.noise_scale,
-            ob._t_init,
-            ob._t_last_imu,
-            ob._t_last_accepted,
-            ob._accepted,
-            ob._rejected,
-            ob._stale,
-            ob._resets,
-            ob._consecutive_rejections,
-            ob._last_nis,
-            ob._nis_sum,
-        )
+        self._observer_in(ob)
         mon = fl.monitor
         nan = math.nan
         cause = {None: K.CAUSE_NONE, "observer": K.CAUSE_OBSERVER, "sliding": K.CAUSE_SLIDING}
@@ -252,6 +261,67 @@ class CompiledLoop:
         self.f[K.F_AIRBORNE] = float(airborne)
         self.f[K.F_MIN_CLEARANCE] = fl.min_clearance_m
         self.mission_airborne = mission_airborne
+
+    def _observer_in(self, ob: ErrorStateObserver) -> None:
+        """The observer's scalars, and its ground initialisation so far, into the arrays."""
+        self.o[: K.O_INITIALISED] = (
+            ob.noise_scale,
+            ob._t_init,
+            ob._t_last_imu,
+            ob._t_last_accepted,
+            ob._accepted,
+            ob._rejected,
+            ob._stale,
+            ob._resets,
+            ob._consecutive_rejections,
+            ob._last_nis,
+            ob._nis_sum,
+        )
+        self.o[K.O_INITIALISED] = float(ob.initialised)
+        self.o[K.O_T_FIRST_IMU] = math.nan if ob._t_first_imu is None else ob._t_first_imu
+        self.o[K.O_HAS_LAST_POSE] = float(ob._last_pose is not None)
+        init_imu, init_poses, init_meta, last_pose, last_gyro, _ = self.pre
+        init_meta[:] = (len(ob._init_gyro), len(ob._init_poses))
+        for i, (g, a) in enumerate(zip(ob._init_gyro, ob._init_accel, strict=True)):
+            init_imu[i, 0:3], init_imu[i, 3:6] = g, a
+        for i, pose in enumerate(ob._init_poses):
+            init_poses[i] = _pose_row(pose)
+        if ob._last_pose is not None:
+            last_pose[:] = _pose_row(ob._last_pose)
+        last_gyro[:] = ob._last_gyro
+
+    def _initialisation_out(self, ob: ErrorStateObserver) -> None:
+        """The ground initialisation collected by the kernel, into the observer."""
+        init_imu, init_poses, init_meta, last_pose, last_gyro, _ = self.pre
+        o = self.o
+        ob._t_first_imu = None if math.isnan(o[K.O_T_FIRST_IMU]) else float(o[K.O_T_FIRST_IMU])
+        ob._last_gyro = last_gyro.copy()
+        ob._init_gyro = [row[0:3].copy() for row in init_imu[: init_meta[0]]]
+        ob._init_accel = [row[3:6].copy() for row in init_imu[: init_meta[0]]]
+        ob._init_poses = [_pose_sample(row) for row in init_poses[: init_meta[1]]]
+        ob._last_pose = _pose_sample(last_pose) if o[K.O_HAS_LAST_POSE] > 0.0 else None
+
+    def initialise_observer(self, k: int) -> None:
+        """EV_INIT: the observer initialises (Python) with tick ``k``'s IMU sample."""
+        ob = self.flight.estimator
+        self._rewind()
+        ob._t_last_imu = float(self.o[K.O_T_LAST_IMU])
+        self._initialisation_out(ob)
+        imu = self.pre[5]
+        ob._initialise(
+            ImuSample(stamp_s=k * self.flight.dt, accel=imu[3:6].copy(), gyro=imu[0:3].copy())
+        )
+        self._observer_in(ob)
+
+    def _rewind(self) -> None:
+        """Put the noise generators where the draws the kernel used leave them."""
+        fl, f = self.flight, self.f
+        for rng, saved, used, n in (
+            (fl.imu._rng, self._imu_saved, K.F_IMU_USED, 12),
+            (fl.pose._rng, self._pose_saved, K.F_POSE_USED, 6),
+        ):
+            rng.bit_generator.state = saved
+            rng.standard_normal((int(f[used]), n))
 
     def sync_out(self) -> None:
         """Copy the kernel's scalars back into the Python objects (after every window)."""
@@ -279,6 +349,8 @@ class CompiledLoop:
         fl.min_clearance_m = float(self.f[K.F_MIN_CLEARANCE])
         fl.imu.accel_bias = self.imu_bias[0:3].copy()
         fl.imu.gyro_bias = self.imu_bias[3:6].copy()
+        if not ob.initialised:
+            self._initialisation_out(ob)
 
     def leave(self) -> tuple[State, Reference, Command, bool]:
         """Hand the flight back to the Python loop: (estimate, reference, command, airborne).
@@ -289,17 +361,12 @@ class CompiledLoop:
         fl = self.flight
         self.sync_out()
         f = self.f
-        for rng, saved, used, n in (
-            (fl.imu._rng, self._imu_saved, K.F_IMU_USED, 12),
-            (fl.pose._rng, self._pose_saved, K.F_POSE_USED, 6),
-        ):
-            rng.bit_generator.state = saved
-            rng.standard_normal((int(f[used]), n))
+        self._rewind()
         head, count = int(self.pending_meta[0]), int(self.pending_meta[1])
         pend = deque()
         for i in range(count):
             row = self.pending[(head + i) % K.N_PENDING]
-            pend.append(PoseSample(float(row[0]), float(row[1]), row[2:5].copy(), row[5:9].copy()))
+            pend.append(_pose_sample(row))
         fl.pose._pending = pend
         return self.estimate(), self.reference(), self.command(), bool(f[K.F_AIRBORNE])
 
@@ -358,21 +425,22 @@ class CompiledLoop:
             row[16] = r.yaw_rate
         return table
 
-    def window(self, k: int, resume: bool, k_stop: int, log_extra: np.ndarray | None) -> int:
-        """Fly from tick ``k`` (``resume``: sensed already) to the sense phase of ``k_stop``.
+    def window(self, k: int, phase: int, k_stop: int, log_extra: np.ndarray | None) -> int:
+        """Fly from tick ``k`` (from its ``phase``) to the sense phase of ``k_stop``.
 
         ``k_stop`` > n_ticks: to the flight's end. Returns the kernel's EV_* code.
         """
         fl = self.flight
         n = fl.n_ticks
         imu_every, pose_every = int(self.every[0]), int(self.every[1])
-        first = k + 1 if resume else k
         last = min(k_stop, n)
+        imu_first = k if phase == K.PHASE_TOP else k + 1
+        pose_first = k if phase <= K.PHASE_AFTER_IMU else k + 1
         imu_rng, pose_rng = fl.imu._rng, fl.pose._rng
         self._imu_saved = imu_rng.bit_generator.state
         self._pose_saved = pose_rng.bit_generator.state
-        imu_noise = imu_rng.standard_normal((_count(imu_every, first, last), 12))
-        pose_noise = pose_rng.standard_normal((_count(pose_every, first, last), 6))
+        imu_noise = imu_rng.standard_normal((_count(imu_every, imu_first, last), 12))
+        pose_noise = pose_rng.standard_normal((_count(pose_every, pose_first, last), 6))
         ref_table = self._reference_table(k, min(k_stop - 1, n))
         if log_extra is not None:
             self.log_extra[:] = log_extra
@@ -383,7 +451,7 @@ class CompiledLoop:
         fl.recorder.reserve(_count(int(self.every[3]), k, n) + 1)
         plant = fl.plant
         return K.fly_ticks(
-            k, resume, k_stop, n, fl.dt, self.every,
+            k, phase, k_stop, n, fl.dt, self.every,
             plant.x, plant._args, plant._work, plant.acceleration,
             *self.dist,
             imu_noise, self.imu_par, self.imu_bias,
@@ -394,5 +462,5 @@ class CompiledLoop:
             fl.recorder.buffer, self.log_meta, self.log_extra, self.log_consts, self.truth_b,
             self.in_world, self.lo, self.hi, fl.truth.body.radius_m, self.goal,
             fl.scenario.planner.goal_radius_m, self.geometry, self.limit,
-            self.mission_airborne, self.m, self.mp, f, self.signals,
+            self.mission_airborne, self.m, self.mp, f, self.signals, self.pre,
         )  # fmt: skip

@@ -5,8 +5,10 @@ arrays: disturbance, IMU, pose sensor (with its latency), the error-state observ
 flight controller (:func:`tubefly.control.kernel.stack_step`), the log buffer, the fault
 monitor, the RK4 plant step and the truth checks. It stops at the sense phase of a given
 tick (a depth frame, a pause of the stepping API, a once-per-second question), where
-Python perceives and plans, or when the flight ends. Every operation repeats the Python
-loop's, in its order, so both give the same bits (``tests/unit/test_flight_kernel.py``).
+Python perceives and plans, when the observer has collected what its ground
+initialisation needs (Python initialises it, once), or when the flight ends. Every
+operation repeats the Python loop's, in its order, so both give the same bits
+(``tests/unit/test_flight_kernel.py``).
 
 Random draws come in as arrays drawn by the same generators in the same order (one row
 per IMU sample and per pose), so the streams are those of the Python loop.
@@ -42,6 +44,10 @@ EV_SENSED = 0  # stands at tick k_stop, sensed (IMU, pose, estimate), before per
 EV_END = 1  # the last tick ran (the mission's length)
 EV_CHECK = 2  # a truth check ended the flight after tick k (F_CODE)
 EV_REACT = 3  # the fault monitor reacted at tick k (F_REACT_T, F_REACT_RATE); next: k + 1
+EV_INIT = 4  # the observer has what it needs to initialise (after tick k's IMU sample)
+
+# where a call starts within tick k
+PHASE_TOP, PHASE_AFTER_IMU, PHASE_CONTROL = 0, 1, 2
 
 # the disturbance profiles the kernel samples (dynamics.disturbance)
 D_NONE, D_CONSTANT, D_SINE, D_STEPS, D_DRYDEN = range(5)
@@ -68,9 +74,11 @@ N_REF = 17  # reference of the last control tick
 # the observer's scalars (ErrorStateObserver attributes) and constants
 O_NOISE_SCALE, O_T_INIT, O_T_LAST_IMU, O_T_LAST_ACCEPTED = range(4)
 O_ACCEPTED, O_REJECTED, O_STALE, O_RESETS, O_CONSECUTIVE, O_LAST_NIS, O_NIS_SUM = range(4, 11)
-N_O = 11
+O_INITIALISED, O_T_FIRST_IMU, O_HAS_LAST_POSE = 11, 12, 13  # the ground initialisation
+N_O = 14
 OP_LATENCY, OP_GATE, OP_MAX_REJECT, OP_VEL_VAR, OP_ADAPT, OP_DEGRADED = range(6)
-OP_ADAPT_RATE, OP_SCALE_MAX = 6, 7
+OP_ADAPT_RATE, OP_SCALE_MAX, OP_INIT_DURATION = 6, 7, 8
+N_OP = 9
 
 # the fault monitor's state (FaultMonitor attributes) and constants
 M_ACTIVE, M_CAUSE, M_FIRST_CAUSE, M_FIRST_T, M_FIRST_AFTER_FAULT = range(5)
@@ -264,7 +272,7 @@ def _log_row(
 @njit(cache=True)
 def fly_ticks(
     k: int,
-    resume: bool,
+    phase: int,
     k_stop: int,
     n_ticks: int,
     dt: float,
@@ -312,11 +320,14 @@ def fly_ticks(
     mp: np.ndarray,
     f: np.ndarray,
     signals: tuple,
+    pre: tuple,
 ) -> int:
     """Fly from tick ``k`` until tick ``k_stop`` is sensed or the flight ends; EV_* code.
 
-    ``resume``: tick ``k`` was sensed already (the last call stopped there); start at its
-    control phase. ``every``: (IMU, pose, control, log) periods in ticks. ``ref_table``
+    ``phase``: where tick ``k`` starts (``PHASE_*``: the last call stopped within it).
+    ``pre``: the observer's ground initialisation (IMU samples and poses collected, their
+    counts, the last pose and gyro, the IMU sample it initialises with), which Python
+    runs (``EV_INIT``). ``every``: (IMU, pose, control, log) periods in ticks. ``ref_table``
     holds the reference (17 per row, ``stack_step``'s layout) of the control ticks from
     ``ref_k0`` on. The plant, observer, controller, log and monitor arrays are updated in
     place; ``f`` (``F_*``) says where the kernel stopped; ``signals`` (estimate,
@@ -337,9 +348,10 @@ def fly_ticks(
     n_imu = int(f[F_IMU_USED])
     n_pose = int(f[F_POSE_USED])
     cap = pending.shape[0]
+    init_imu, init_poses, init_meta, last_pose, last_gyro, imu_now = pre
     while True:
         t = k * dt
-        if not resume:
+        if phase == PHASE_TOP:
             disturbance_at(dist_kind, dist_par, dist_vectors, dist_times, t, d)
             if k % imu_every == 0:
                 if n_imu >= imu_noise.shape[0]:
@@ -357,8 +369,30 @@ def fly_ticks(
                     gyro_m[i] = x[10 + i] + imu_bias[3 + i] + imu_par[1] * w[3 + i]
                     imu_bias[i] = imu_bias[i] + imu_par[2] * w[6 + i]
                     imu_bias[3 + i] = imu_bias[3 + i] + imu_par[3] * w[9 + i]
-                if imu_step(t_hist, x_hist, P_hist, u_hist, meta, t, gyro_m, acc_m, psd, aux):
+                if o[O_INITIALISED] > 0.0:
+                    if imu_step(t_hist, x_hist, P_hist, u_hist, meta, t, gyro_m, acc_m, psd, aux):
+                        o[O_T_LAST_IMU] = t
+                elif t > o[O_T_LAST_IMU]:  # ErrorStateObserver.on_imu before initialisation
+                    if np.isnan(o[O_T_FIRST_IMU]):
+                        o[O_T_FIRST_IMU] = t
                     o[O_T_LAST_IMU] = t
+                    n = init_meta[0]
+                    if n >= init_imu.shape[0]:
+                        raise IndexError("fly_ticks: the initialisation's IMU buffer ran out")
+                    for i in range(3):
+                        last_gyro[i] = gyro_m[i]
+                        init_imu[n, i] = gyro_m[i]
+                        init_imu[n, 3 + i] = acc_m[i]
+                    init_meta[0] = n + 1
+                    ready = t - o[O_T_FIRST_IMU] >= op[OP_INIT_DURATION] and init_meta[1] > 0
+                    if ready:  # Python initialises the observer, then tick k goes on
+                        imu_now[0:3] = gyro_m
+                        imu_now[3:6] = acc_m
+                        f[F_TICK] = k
+                        f[F_IMU_USED] = n_imu
+                        f[F_POSE_USED] = n_pose
+                        return EV_INIT
+        if phase <= PHASE_AFTER_IMU:
             if k % pose_every == 0:
                 if n_pose >= pose_noise.shape[0] or pending_meta[1] >= cap:
                     raise IndexError("fly_ticks: pose noise rows or pending slots ran out")
@@ -380,18 +414,35 @@ def fly_ticks(
                 row = pending[pending_meta[0]]
                 pending_meta[0] = (pending_meta[0] + 1) % cap
                 pending_meta[1] -= 1
-                _observer_pose(obs, o, op, row[0], row[1], row[2:5].copy(), row[5:9].copy())
+                if o[O_INITIALISED] > 0.0:
+                    _observer_pose(obs, o, op, row[0], row[1], row[2:5].copy(), row[5:9].copy())
+                else:  # before initialisation: kept, and the last one is the estimate
+                    n = init_meta[1]
+                    if n >= init_poses.shape[0]:
+                        raise IndexError("fly_ticks: the initialisation's pose buffer ran out")
+                    init_poses[n] = row
+                    init_meta[1] = n + 1
+                    last_pose[:] = row
+                    o[O_HAS_LAST_POSE] = 1.0
             if k % ctrl_every == 0:
-                head = meta[0]
-                est[0:10] = x_hist[head, 0:10]
-                est[10:13] = u_hist[head, 0:3] - x_hist[head, 10:13]
-                est[13:16] = aux[0:3]
+                if o[O_INITIALISED] > 0.0:
+                    head = meta[0]
+                    est[0:10] = x_hist[head, 0:10]
+                    est[10:13] = u_hist[head, 0:3] - x_hist[head, 10:13]
+                    est[13:16] = aux[0:3]
+                else:  # ErrorStateObserver.estimate before initialisation
+                    est[:] = 0.0
+                    est[6] = 1.0
+                    if o[O_HAS_LAST_POSE] > 0.0:
+                        est[0:3] = last_pose[2:5]
+                        est[6:10] = last_pose[5:9]
+                    est[10:13] = last_gyro
             if k == k_stop:
                 f[F_TICK] = k
                 f[F_IMU_USED] = n_imu
                 f[F_POSE_USED] = n_pose
                 return EV_SENSED
-        resume = False
+        phase = PHASE_TOP
         if k % ctrl_every == 0:
             ref[:] = ref_table[(k - ref_k0) // ctrl_every]
             stack_step(
@@ -423,7 +474,9 @@ def fly_ticks(
             )  # fmt: skip
             log_meta[0] = row + 1
             outside = mp[MP_TUBE] > 0.0 and _outside_layer(loop_state)
-            degraded = o[O_T_LAST_IMU] - o[O_T_LAST_ACCEPTED] > degraded_after
+            degraded = (
+                o[O_INITIALISED] > 0.0 and o[O_T_LAST_IMU] - o[O_T_LAST_ACCEPTED] > degraded_after
+            )
             rate = _monitor_update(m, mp, t, outside, degraded)
             if not np.isnan(rate):
                 f[F_REACT_T] = t

@@ -64,7 +64,15 @@ from tubefly.sim.faults import (
     SlowDownReference,
     reacts,
 )
-from tubefly.sim.kernel import EV_CHECK, EV_REACT, EV_SENSED
+from tubefly.sim.kernel import (
+    EV_CHECK,
+    EV_INIT,
+    EV_REACT,
+    EV_SENSED,
+    PHASE_AFTER_IMU,
+    PHASE_CONTROL,
+    PHASE_TOP,
+)
 from tubefly.sim.kernel import F_CODE as K_F_CODE
 from tubefly.sim.kernel import F_HIT as K_F_HIT
 from tubefly.sim.kernel import F_POLE as K_F_POLE
@@ -503,8 +511,8 @@ class Flight:
             self.n_ticks // rates.ticks("log_hz") + 2,
         )
         self.compiled_reason: str | None = not_covered(self) if compiled else "compiled=False"
-        """Why the flight runs in the Python loop (None: in the compiled one, once the
-        observer has initialised; :func:`tubefly.sim.compiled.not_covered`)."""
+        """Why the flight runs in the Python loop (None: in the compiled one from its first
+        tick; :func:`tubefly.sim.compiled.not_covered`)."""
 
     def _failure(self, status: str, log: FlightLog) -> dict[str, Any]:
         """Failure cause of a world flight (:mod:`tubefly.sim.failure`), from truth."""
@@ -751,9 +759,7 @@ class Flight:
             handover = False
             for k in range(k_first, self.n_ticks + 1):
                 t = k * dt
-                if (
-                    compiled is not None and k % ctrl_every == 0 and self.estimator.initialised  # type: ignore[attr-defined]
-                ):
+                if compiled is not None and k % ctrl_every == 0:
                     handover = True
                     break
                 if k >= fault_tick:
@@ -861,26 +867,28 @@ class Flight:
         """Fly from the top of control tick ``k`` in the compiled loop (:mod:`tubefly.sim.kernel`).
 
         Python runs only at the events: depth frames (perception and planning), pauses,
-        the once-per-second ``should_stop``. Returns None when the flight ended
-        (``_compiled_end`` holds status, reason, t, tick), or, when the fault monitor
-        reacted, (next tick, estimate, reference, command, airborne) for the Python loop.
+        the once-per-second ``should_stop``, the observer's initialisation. Returns None
+        when the flight ended (``_compiled_end`` holds status, reason, t, tick), or, when
+        the fault monitor reacted, (next tick, estimate, reference, command, airborne) for
+        the Python loop.
         """
         sc = self.scenario
         n = self.n_ticks
         cam_every = sc.rates.ticks("camera_hz")
         perception = self.perception
         compiled.enter(airborne, mission_airborne)
-        resume = False
+        phase = PHASE_TOP
         f = compiled.f
         while True:
+            sensed = phase == PHASE_CONTROL  # tick k's sensing done (its events handled)
             k_stop = n + 1
             if perception is not None:
-                k_stop = (k // cam_every + 1) * cam_every if resume or k % cam_every else k
-            if self._pause_tick > k or (self._pause_tick == k and not resume):
+                k_stop = (k // cam_every + 1) * cam_every if sensed or k % cam_every else k
+            if self._pause_tick > k or (self._pause_tick == k and not sensed):
                 k_stop = min(k_stop, self._pause_tick)
             if should_stop is not None:
                 nxt = (
-                    k if not resume and k % stop_every == 0 else (k // stop_every + 1) * stop_every
+                    k if not sensed and k % stop_every == 0 else (k // stop_every + 1) * stop_every
                 )
                 k_stop = min(k_stop, nxt)
             extra = None
@@ -889,7 +897,7 @@ class Flight:
                 latency = rep.latency_ms if rep else np.nan
                 extra = np.array([perception.n_obstacles, perception.buffer_m, latency])
             try:
-                ev = compiled.window(k, resume, k_stop, extra)
+                ev = compiled.window(k, phase, k_stop, extra)
             except (FloatingPointError, ZeroDivisionError) as err:
                 compiled.sync_out()
                 k = int(f[K_F_TICK])
@@ -905,6 +913,10 @@ class Flight:
             if not np.isnan(f[K_F_REACT_T]):
                 assert self.slowdown is not None
                 self.slowdown.set_rate(float(f[K_F_REACT_T]), float(f[K_F_REACT_RATE]))
+            if ev == EV_INIT:  # the observer's ground initialisation (Python), then on
+                compiled.initialise_observer(k)
+                phase = PHASE_AFTER_IMU
+                continue
             if ev == EV_SENSED:
                 t = k * self.dt
                 est = compiled.estimate()
@@ -915,7 +927,7 @@ class Flight:
                 if k == self._pause_tick:
                     self.tick, self.estimate = k, est
                     yield
-                resume = True
+                phase = PHASE_CONTROL
                 continue
             if ev == EV_REACT:
                 est, ref, cmd, airborne = compiled.leave()
