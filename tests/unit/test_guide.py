@@ -73,3 +73,22 @@ def test_walled_in_the_guide_gives_way_to_the_straight_line() -> None:
     th = np.linspace(0.0, 2.0 * math.pi, 400)
     ring = np.column_stack([2.0 * np.cos(th), 2.0 * np.sin(th), np.ones(len(th))])
     assert guide().direction(0.0, np.array([0.0, 0.0, 1.5]), ring, 0.5) is None
+
+
+def test_the_closed_form_free_cost_is_the_dijkstra_on_the_empty_grid() -> None:
+    """free_cost_at (octile distance to each source) equals cost_to_go without obstacles
+    (up to rounding) on every cell of a field the guide built."""
+    g = guide()
+    ys = np.arange(-8.0, 2.0, 0.05)
+    wall = np.column_stack([np.full(len(ys), 5.0), ys, np.full(len(ys), 1.0)])
+    g.direction(0.0, np.array([0.0, 0.0, 1.5]), wall, 0.5)
+    si, sj, sval = g._seeds
+    assert g._field is not None
+    seed = np.full(g._field.shape, np.inf)
+    seed[si, sj] = sval
+    free = cost_to_go(np.zeros(g._field.shape, dtype=np.uint8), seed, g.cell_m)
+    rng = np.random.default_rng(1)
+    for i, j in zip(
+        rng.integers(0, free.shape[0], 60), rng.integers(0, free.shape[1], 60), strict=True
+    ):
+        assert g.free_cost_at(int(i), int(j)) == pytest.approx(free[i, j], rel=1e-12, abs=1e-12)

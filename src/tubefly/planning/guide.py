@@ -138,7 +138,7 @@ class Guide:
         self.period_s = float(period_s)
         self._t_field = -math.inf
         self._field: np.ndarray | None = None
-        self._free = np.zeros((0, 0))
+        self._seeds = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
         self._origin = np.zeros(2)
 
     def _update(self, position: np.ndarray, points: np.ndarray, buffer_m: float) -> None:
@@ -176,10 +176,23 @@ class Guide:
             near = dist <= max(c, 0.5)
             seed[near] = dist[near]
         self._field = cost_to_go(blocked, seed, c)
-        # the same without obstacles: where the map does not lengthen the way, the
-        # straight line (R-TIP's) is the guide
-        self._free = cost_to_go(np.zeros_like(blocked), seed, c)
+        # the sources, for the cost without obstacles (free_cost_at)
+        si, sj = np.nonzero(np.isfinite(seed))
+        self._seeds = (si, sj, seed[si, sj])
         self._origin = np.array([x0, y0])
+
+    def free_cost_at(self, i: int, j: int) -> float:
+        """The cost-to-go of cell ``(i, j)`` on the grid without obstacles, m.
+
+        In closed form (the octile distance to each source plus its cost; a Dijkstra
+        on the empty grid gives the same up to rounding, at several ms a field).
+        """
+        si, sj, sval = self._seeds
+        if sval.size == 0:
+            return math.inf
+        di, dj = np.abs(si - i), np.abs(sj - j)
+        octile = np.maximum(di, dj) + (_SQRT2 - 1.0) * np.minimum(di, dj)
+        return float(np.min(sval + self.cell_m * octile))
 
     def due(self, t_s: float) -> bool:
         """Whether the next :meth:`direction` at ``t_s`` recomputes the field."""
@@ -215,8 +228,8 @@ class Guide:
                     best, bi, bj = float(field[a, b]), a, b
         if not np.isfinite(best):
             return None
-        if 0 <= i < nx and 0 <= j < ny and field[i, j] <= self._free[i, j] + 1e-6:
-            return None  # nothing in the way: the straight line
+        if 0 <= i < nx and 0 <= j < ny and field[i, j] <= self.free_cost_at(i, j) + 1e-6:
+            return None  # the map does not lengthen the way: the straight line
         si, sj = descend(field, bi, bj, max(round(self.lookahead_m / c), 1))
         target = self._origin + (np.array([si, sj]) + 0.5) * c
         d_xy = target - p[:2]
