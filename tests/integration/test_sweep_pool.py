@@ -5,6 +5,7 @@ not once per flight."""
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,3 +42,24 @@ def test_two_workers_fly_twelve_flights_in_at_most_two_processes() -> None:
     # worker takes how many depends on scheduling (an idle machine's first worker may
     # take them all before the second has started)
     assert 1 <= len({r["pid"] for r in rows.rows}) <= 2
+
+
+def _key_row(task: _Task) -> dict[str, Any]:
+    return {"key": task.key}
+
+
+def test_a_round_of_thousands_of_flights_does_not_stall_on_its_start_reports() -> None:
+    """Each worker reports each flight's start through a pipe; undrained until the end,
+    its buffer filled after about 780 flight keys and the workers blocked for ever (a
+    1,300-flight sweep stopped at 1,284 with idle workers). 2,000 stand-in flights with
+    keys as long as real ones all finish."""
+    rows = _Rows()
+    tasks = [_Task(f"{i:064x}") for i in range(2000)]
+    done: list[object] = []
+    worker = threading.Thread(
+        target=lambda: done.append(runner._pool_round(tasks, 2, rows, _key_row)), daemon=True
+    )
+    worker.start()
+    worker.join(timeout=90.0)
+    assert not worker.is_alive(), f"stalled after {len(rows.recorded)} of 2000 flights"
+    assert done == [None] and len(rows.recorded) == 2000

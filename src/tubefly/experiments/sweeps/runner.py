@@ -303,6 +303,10 @@ def _pool_round(
     try:
         futures = {pool.submit(_report_and_run, task_fn, task): task for task in tasks}
         for fut in as_completed(futures):
+            # drained as the flights finish: the queue is a pipe, and with its buffer
+            # full (about 780 keys) the workers block on their next report for ever
+            while not started_q.empty():
+                started.add(started_q.get())
             try:
                 row = fut.result()
             except BrokenProcessPool:
