@@ -886,11 +886,12 @@ class Flight:
                 k_stop = (k // cam_every + 1) * cam_every if sensed or k % cam_every else k
             if self._pause_tick > k or (self._pause_tick == k and not sensed):
                 k_stop = min(k_stop, self._pause_tick)
-            if should_stop is not None:
-                nxt = (
-                    k if not sensed and k % stop_every == 0 else (k // stop_every + 1) * stop_every
-                )
-                k_stop = min(k_stop, nxt)
+            # back in Python once a simulated second, should_stop or not: a kernel call
+            # holds the GIL, and a flight without camera events (hover, track) was one
+            # call, seconds long, during which a sweep worker's orphan watchdog could not
+            # run (its workers outlived a killed sweep by a whole flight)
+            nxt = k if not sensed and k % stop_every == 0 else (k // stop_every + 1) * stop_every
+            k_stop = min(k_stop, nxt)
             extra = None
             if perception is not None:
                 rep = perception.last_report
