@@ -23,6 +23,7 @@ from tubefly.control.flatness import flat_attitude
 from tubefly.control.mixer import commanded_wrench, mix
 from tubefly.control.pid import pid_position
 from tubefly.rotation import rotate
+from tubefly.types import ActuatorMode, Command
 
 KIND_CASC, KIND_PID = 0, 1
 """Position loops the compiled step flies."""
@@ -52,6 +53,21 @@ CMD_MOMENT = slice(5, 8)
 CMD_ROTOR_THRUSTS = slice(8, 12)
 CMD_THRUST_DESIRED = 12
 CMD_MOMENT_DESIRED = slice(13, 16)
+
+
+def command_of(cmd: np.ndarray, output: ActuatorMode) -> Command:
+    """The :class:`~tubefly.types.Command` a command row (CMD_* layout) stands for."""
+    return Command(
+        throttles=cmd[CMD_THROTTLES].copy(),
+        thrust_N=float(cmd[CMD_THRUST]),
+        moment_Nm=cmd[CMD_MOMENT].copy(),
+        rotor_thrusts_N=cmd[CMD_ROTOR_THRUSTS].copy(),
+        output=output,
+        thrust_desired_N=float(cmd[CMD_THRUST_DESIRED]),
+        moment_desired_Nm=cmd[CMD_MOMENT_DESIRED].copy(),
+    )
+
+
 N_CMD = 16
 
 # the scalars of the stack (``scal``)

@@ -40,16 +40,11 @@ from tubefly.control.kernel import (
     C_S_ATT,
     C_THRUST_ACC,
     C_W_D,
-    CMD_MOMENT,
-    CMD_MOMENT_DESIRED,
-    CMD_ROTOR_THRUSTS,
-    CMD_THROTTLES,
-    CMD_THRUST,
-    CMD_THRUST_DESIRED,
     KIND_CASC,
     KIND_PID,
     N_CMD,
     N_SCALARS,
+    command_of,
     new_controller_state,
     stack_step,
 )
@@ -635,15 +630,7 @@ class FlightController:
             raise ControllerInputError(
                 f"FlightController.update: the compiled core refused an input ({first})"
             ) from None
-        return Command(
-            throttles=cmd[CMD_THROTTLES].copy(),
-            thrust_N=float(cmd[CMD_THRUST]),
-            moment_Nm=cmd[CMD_MOMENT].copy(),
-            rotor_thrusts_N=cmd[CMD_ROTOR_THRUSTS].copy(),
-            output=self.output,
-            thrust_desired_N=float(cmd[CMD_THRUST_DESIRED]),
-            moment_desired_Nm=cmd[CMD_MOMENT_DESIRED].copy(),
-        )
+        return command_of(cmd, self.output)
 
     def _reference_moved(self, ref: Reference) -> bool:
         """Whether the reference has left the one of the first call, or has a velocity."""

@@ -16,13 +16,8 @@ from typing import Any
 import numpy as np
 
 from tubefly.control.kernel import (
-    CMD_MOMENT,
-    CMD_MOMENT_DESIRED,
-    CMD_ROTOR_THRUSTS,
-    CMD_THROTTLES,
-    CMD_THRUST,
-    CMD_THRUST_DESIRED,
     N_CMD,
+    command_of,
 )
 from tubefly.dynamics.disturbance import (
     ConstantDisturbance,
@@ -391,16 +386,7 @@ class CompiledLoop:
 
     def command(self) -> Command:
         """The command of the last control tick."""
-        cmd = self.cmd
-        return Command(
-            throttles=cmd[CMD_THROTTLES].copy(),
-            thrust_N=float(cmd[CMD_THRUST]),
-            moment_Nm=cmd[CMD_MOMENT].copy(),
-            rotor_thrusts_N=cmd[CMD_ROTOR_THRUSTS].copy(),
-            output=ActuatorMode.THROTTLES,
-            thrust_desired_N=float(cmd[CMD_THRUST_DESIRED]),
-            moment_desired_Nm=cmd[CMD_MOMENT_DESIRED].copy(),
-        )
+        return command_of(self.cmd, ActuatorMode.THROTTLES)
 
     def _reference_table(self, k: int, last: int) -> np.ndarray:
         """The reference of every control tick in [k, last] (k a control tick), rows of 17."""

@@ -24,6 +24,7 @@ class ReferenceSource(Protocol):
         """Flat outputs at time t."""
 
 
+@njit(cache=True)
 def quintic_blend(tau: float) -> tuple[float, float, float, float, float]:
     """s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1] and its four derivatives.
 
@@ -157,23 +158,6 @@ N_MP = 15
 
 
 @njit(cache=True)
-def _blend(tau: float) -> tuple[float, float, float, float, float]:
-    """quintic_blend, compiled (the same operations)."""
-    if tau <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0
-    if tau >= 1.0:
-        return 1.0, 0.0, 0.0, 0.0, 0.0
-    t2, t3 = tau * tau, tau * tau * tau
-    return (
-        10 * t3 - 15 * t3 * tau + 6 * t3 * t2,
-        30 * t2 - 60 * t3 + 30 * t2 * t2,
-        60 * tau - 180 * t2 + 120 * t3,
-        60 - 360 * tau + 360 * t2,
-        -360 + 720 * tau,
-    )
-
-
-@njit(cache=True)
 def _chain(
     f0: float, f1: float, f2: float, f3: float, f4: float, th: np.ndarray, two: float
 ) -> tuple[float, float, float, float, float]:
@@ -211,7 +195,7 @@ def mission_table(
     for i in range(times.shape[0]):
         t = times[i]
         r = out[i]
-        s, ds, dds, ddds, dddds = _blend((t - par[MP_WAIT]) / T)
+        s, ds, dds, ddds, dddds = quintic_blend((t - par[MP_WAIT]) / T)
         hs = h * s
         v = h * ds / T
         a = h * dds / par[MP_CLIMB2]
@@ -236,7 +220,7 @@ def mission_table(
             th[0], th[1], th[2], th[3], th[4] = w * (0.5 * R + tt - R), w, 0.0, 0.0, 0.0
         else:
             tau = tt / R
-            s, ds, dds, ddds, _ = _blend(tau)
+            s, ds, dds, ddds, _ = quintic_blend(tau)
             integral = R * (
                 2.5 * math.pow(tau, 4.0) - 3.0 * math.pow(tau, 5.0) + math.pow(tau, 6.0)
             )
