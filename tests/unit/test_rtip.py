@@ -74,6 +74,18 @@ def planner_at_speed(cfg: PlannerConfig, goal=(30.0, 0.0, 1.5), t_run: float = 1
     return pl, t
 
 
+def dead_end(wall_x: float, *, wall_half_width_m: float) -> np.ndarray:
+    """Poles (x, y, radius 0.15) of a dead end: side walls at y = +-2.5 from x = 2 to
+    ``wall_x`` and a wall across at ``wall_x`` spanning +-``wall_half_width_m``."""
+    ys = np.arange(-wall_half_width_m, wall_half_width_m + 0.01, 0.35)
+    front = np.column_stack([np.full(len(ys), wall_x), ys, np.full(len(ys), 0.15)])
+    xs = np.arange(2.0, wall_x, 0.35)
+    sides = np.vstack(
+        [np.column_stack([xs, np.full(len(xs), y), np.full(len(xs), 0.15)]) for y in (-2.5, 2.5)]
+    )
+    return np.vstack([front, sides])
+
+
 def certified_clearance(pl: RtipPlanner, report, k: int) -> tuple[float, float]:
     """Brute-force distances (k-NN RMS, and nearest point) along the followed primitive
     from the report's time to the end of its certified part."""
@@ -376,14 +388,8 @@ def test_boxed_in_by_a_wall_it_stops_short_of_it() -> None:
     """Fast into a dead end: the committed backup (a certified stop) brings it to rest
     short of the wall by the buffer, with no emergency stop; at rest it turns in place
     to look for a way out (and may find one, back the way it came)."""
-    ys = np.arange(-6.0, 6.01, 0.35)
     wall_x = 12.0
-    front = np.column_stack([np.full(len(ys), wall_x), ys, np.full(len(ys), 0.15)])
-    xs = np.arange(2.0, wall_x, 0.35)
-    sides = np.vstack(
-        [np.column_stack([xs, np.full(len(xs), y), np.full(len(xs), 0.15)]) for y in (-2.5, 2.5)]
-    )
-    poles = np.vstack([front, sides])
+    poles = dead_end(wall_x, wall_half_width_m=6.0)
     pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
     fl = fly_synthetic(pl, poles, duration_s=6.0, buffer_m=BUFFER, control_hz=120)
     assert pl.counters.backup_stops >= 1 and pl.counters.emergency_stops == 0
@@ -593,14 +599,8 @@ def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(gui
     until it faces the way out, and flies out of the dead end: slowly without the guide
     (away from the goal), at speed with it (the guide's way round leads out)."""
     cfg = CFG.model_copy(update={"guide": guide})
-    ys = np.arange(-2.5, 2.51, 0.35)
     wall_x = 12.0
-    front = np.column_stack([np.full(len(ys), wall_x), ys, np.full(len(ys), 0.15)])
-    xs = np.arange(2.0, wall_x, 0.35)
-    sides = np.vstack(
-        [np.column_stack([xs, np.full(len(xs), y), np.full(len(xs), 0.15)]) for y in (-2.5, 2.5)]
-    )
-    poles = np.vstack([front, sides])
+    poles = dead_end(wall_x, wall_half_width_m=2.5)
     pl = RtipPlanner(cfg, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
     fl = fly_synthetic(pl, poles, duration_s=20.0, buffer_m=BUFFER, control_hz=60)
     speed = np.linalg.norm(fl.velocity, axis=1)

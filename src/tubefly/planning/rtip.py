@@ -1002,8 +1002,9 @@ class RtipPlanner:
         """
         cfg = self.config
         yaw_now, _ = self._yaws[-1].at(t_s)
-        stuck = self._stuck(t_s, self.reference_state(t_s))
-        p = self.reference_state(t_s)[0]
+        ref_state = self.reference_state(t_s)
+        stuck = self._stuck(t_s, ref_state)
+        p = ref_state[0]
         to_goal = self.goal - p
         toward = to_goal if self._toward is None else self._toward
         goal_heading = math.atan2(toward[1], toward[0])
