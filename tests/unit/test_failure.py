@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tubefly.sim.failure import failure_cause
 from tubefly.sim.log import Channel, FlightLog
+from tubefly.sim.metrics import reference_clearance
 from tubefly.world.forest import World
 
 POLE = np.array([[10.0, 0.0, 0.15, 5.0]])
@@ -95,3 +97,24 @@ def test_timeouts_near_the_goal_stuck_or_wandering() -> None:
     assert cause(still, status="TIMEOUT")["failure_cause"] == "stuck"
     assert cause(flight(0.9, 0.0), status="TIMEOUT")["failure_cause"] == "timeout"
     assert cause(flight(0.9, 0.0), status="OUT_OF_BOUNDS")["failure_cause"] == "out_of_bounds"
+
+
+def test_reference_clearance_is_the_distance_to_the_pole_surface_beyond_the_buffer() -> None:
+    """reference_clearance: the reference passing the pole at y = 1.0 keeps
+    1.0 - 0.15 - buffer beyond the buffer, closest at the end (x = 10); at y = 0.5 it is
+    inside the buffer by 0.5 - 0.15 - buffer < 0, whatever the truth did."""
+    for ref_y in (1.0, -1.0, 0.5):
+        log = flight(ref_y, err_y=0.0)
+        got = reference_clearance(log, WORLD)
+        last = np.hypot(10.0 - log["ref_position"][-1, 0], ref_y) - 0.15 - BUFFER
+        assert got["reference_clearance_min_m"] == pytest.approx(last, abs=1e-4)
+        assert got["reference_clearance_min_time_s"] == pytest.approx(float(log["t"][-1]))
+    assert reference_clearance(flight(0.5, 0.0), WORLD)["reference_clearance_min_m"] < 0.0
+    empty = World(
+        poles=np.zeros((0, 4)),
+        bounds_min=WORLD.bounds_min,
+        bounds_max=WORLD.bounds_max,
+        start=WORLD.start,
+        goal=WORLD.goal,
+    )
+    assert reference_clearance(flight(0.5, 0.0), empty)["reference_clearance_min_m"] is None

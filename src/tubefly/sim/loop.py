@@ -83,6 +83,7 @@ from tubefly.sim.log import Channel, FlightLog, LogRecorder
 from tubefly.sim.metrics import (
     control_effort,
     estimation_metrics,
+    reference_clearance,
     section_metrics,
     tracking_metrics,
 )
@@ -563,9 +564,11 @@ class Flight:
         counters = self.planner.counters
         goal = np.asarray(self.world.goal, dtype=float)
         sections = [(s.name, s.x_min, s.x_max) for s in self.world.sections]
+        log = self.recorder.finish({})
         return {
             **out,
-            **section_metrics(self.recorder.finish({}), sections, self.truth.hover_throttle),
+            **section_metrics(log, sections, self.truth.hover_throttle),
+            **reference_clearance(log, self.world),
             "phi_law": self.scenario.phi_law.kind.value,
             "buffer": p.buffer_mode.value,
             "goal_distance_final_m": round(float(np.linalg.norm(self.plant.x[POS] - goal)), 3),

@@ -33,6 +33,8 @@ import numpy as np
 
 from tubefly.sim.log import FlightLog
 from tubefly.sim.scenario import Scenario
+from tubefly.world.collision import pole_distances_nb
+from tubefly.world.forest import World
 
 AIRBORNE_M = 0.02
 """Height above the start (true position) from which the vehicle counts as airborne, m."""
@@ -223,3 +225,29 @@ def section_metrics(
             out[f"phi_mean_{name}_mps"] = _r(float(np.mean(phi[m]))) if m.any() else None
         out[f"control_effort_per_s_{name}"] = _r(float(np.mean(dev[m])), 6) if m.any() else None
     return out
+
+
+def reference_clearance(log: FlightLog, world: World) -> dict[str, Any]:
+    """How near the reference came to the buffer of a true obstacle (truth; metrics only).
+
+    ``reference_clearance_min_m``: the least, over the samples with a buffer, of the
+    reference's distance to the nearest pole surface minus the buffer the planner flew
+    with (m). The planner's invariant (``SAFETY.md``) keeps it >= 0 up to the map's
+    noise; negative means the reference entered an obstacle's buffer (an unseen pole
+    beside the path, a wrong map), whether or not the vehicle then touched it.
+    ``reference_clearance_min_time_s``: when.
+    """
+    none = {"reference_clearance_min_m": None, "reference_clearance_min_time_s": None}
+    if len(log) == 0 or "buffer_m" not in log.data or world.geometry.poles.shape[0] == 0:
+        return none
+    buffer = np.ravel(log["buffer_m"])
+    ref = np.ascontiguousarray(log["ref_position"], dtype=np.float64)
+    rows = np.isfinite(buffer) & np.isfinite(ref).all(axis=1)
+    if not rows.any():
+        return none
+    margin = pole_distances_nb(ref[rows], *world.geometry.args) - buffer[rows]
+    k = int(np.argmin(margin))
+    return {
+        "reference_clearance_min_m": _r(float(margin[k]), 4),
+        "reference_clearance_min_time_s": _r(float(np.ravel(log["t"])[rows][k]), 4),
+    }

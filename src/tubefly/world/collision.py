@@ -118,6 +118,22 @@ def nearest_pole_nb(
 
 
 @njit(cache=True)
+def pole_distances_nb(
+    points: np.ndarray,
+    poles: np.ndarray,
+    grid_f: np.ndarray,
+    grid_i: np.ndarray,
+    cell_start: np.ndarray,
+    cell_items: np.ndarray,
+) -> np.ndarray:
+    """:func:`nearest_pole_nb`'s surface distance of each of ``points`` (m, 3), m: (m,)."""
+    out = np.empty(points.shape[0])
+    for k in range(points.shape[0]):
+        out[k] = nearest_pole_nb(points[k], poles, grid_f, grid_i, cell_start, cell_items)[0]
+    return out
+
+
+@njit(cache=True)
 def check_collision_nb(
     position: np.ndarray,
     vehicle_radius_m: float,

@@ -110,6 +110,8 @@ _SUMMARY_TYPES: dict[str, pa.DataType] = {
             "control_effort_per_s",
             "phi_mean_forest_mps",
             "min_clearance_m",
+            "reference_clearance_min_m",
+            "reference_clearance_min_time_s",
             "collision_time_s",
             "goal_distance_final_m",
             "plan_ms_median",
