@@ -89,8 +89,48 @@ def test_space_in_front_of_a_wall_is_observed_behind_it_is_not() -> None:
     # a margin is a disc seen free: close to the wall, a wide margin reaches behind it
     assert m.observed(np.array([[4.3, 0.0, 1.5]]), **kw, margin_m=0.2).all()
     assert not m.observed(np.array([[4.3, 0.0, 1.5]]), **kw, margin_m=0.8).any()
-    # the vehicle's own surroundings count as observed
-    assert m.observed(np.array([[0.0, 0.3, 1.5]]), **kw).all()
+    # beside the camera nothing is taken as seen (no view held it) ...
+    beside = np.array([[0.0, 0.3, 1.5]])
+    assert not m.observed(beside, **kw).any()
+    assert not m.observed(beside, **kw, margin_m=0.3).any()
+    # ... unless it lies in a disc known free: a path's start, the take-off clearing
+    assert m.observed(beside, **kw, margin_m=0.3, known=np.array([[0.0, 0.0, 0.61]])).all()
+    assert not m.observed(beside, **kw, margin_m=0.3, known=np.array([[0.0, 0.0, 0.59]])).any()
+    m.clearing = (0.0, 0.0, 0.61)
+    assert m.observed(beside, **kw, margin_m=0.3).all()
+
+
+def test_a_disc_near_the_camera_is_observed_by_the_views_together() -> None:
+    """1 m ahead, a disc of 0.6 m spans 62 degrees: no single 60-degree view holds it.
+    Three views from the same place (a scan in place: yaw 0 and +-0.8 rad) together
+    saw it free; not with a thin pole (0.1 m) standing in it where the straight view
+    does not look, and not with the straight view alone."""
+    cam = DepthCamera()
+    p = np.array([0.0, 0.0, 1.5])
+    q = np.array([[1.0, 0.0, 1.5]])
+    kw = {"half_fov_rad": math.radians(30.0), "range_m": 6.0, "near_m": 0.0, "margin_m": 0.6}
+
+    def scan(world: World, yaws: list[float]) -> PlannerMap:
+        m = PlannerMap()
+        for k, yaw in enumerate(yaws):
+            add_frame(
+                m, cam, world, 0.1 * k, p, np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+            )
+        return m
+
+    empty = wall_world(50.0)
+    assert scan(empty, [0.0, 0.8, -0.8]).observed(q, **kw).all()
+    assert not scan(empty, [0.0]).observed(q, **kw).any()
+    # in the disc, 36 degrees off the straight view (outside it), in the +0.8 rad one
+    pole = np.array([[0.7, 0.5, 0.05, 5.0]])
+    thin = World(
+        poles=np.vstack([empty.poles, pole]),
+        bounds_min=empty.bounds_min,
+        bounds_max=empty.bounds_max,
+        start=empty.start,
+        goal=empty.goal,
+    )
+    assert not scan(thin, [0.0, 0.8, -0.8]).observed(q, **kw).any()
 
 
 def test_the_sky_without_returns_is_free_to_the_range_only() -> None:

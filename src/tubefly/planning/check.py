@@ -309,6 +309,7 @@ def _cut(
     frustum: tuple,
     margin: float,
     near_m: float,
+    clearing: np.ndarray,
 ) -> np.ndarray:
     """Cut each path at its first sample unobserved or out of the fence (in place on n_s).
 
@@ -323,15 +324,18 @@ def _cut(
     unknown = np.full((n, 2), np.inf)
     if not (observed_only or use_fence):
         return unknown
+    known = np.zeros((2, 3))  # the path's start disc, and the take-off clearing
+    known[1] = clearing
     for c in range(n):
         i0 = sel[c, 0]
+        known[0, 0], known[0, 1], known[0, 2] = fine[c, i0, 0], fine[c, i0, 1], margin
         for w in range(n_s[c]):
             i = sel[c, w]
             ok = True
             if observed_only and not (w == 0 or sf[c, i] >= length or not observe[c]):
                 if mode >= 0:
                     x, y, z = fine[c, i, 0], fine[c, i, 1], fine[c, i, 2]
-                    ok = seen_point(x, y, z, mode, views, frustum, margin, near_m)
+                    ok = seen_point(x, y, z, mode, views, frustum, margin, near_m, known)
                 else:
                     ok = obs[c, w]
             if ok and use_fence:
@@ -491,15 +495,16 @@ def _check_grid(
     """:func:`check_primitives` against a map of point grids, in one compiled call.
 
     ``cfg``: (h, finest, max grid, first window, backup margin, a_stop, j_stop,
-    min_commit, observed margin, near_m); ``grids``: the two point grids' arrays
-    (:attr:`~tubefly.planning.pointgrid.PointGrid.arrays`); ``views`` and ``frustum``
-    the observed-space records (``obs_mode`` 1 and 2; 0: everything observed).
+    min_commit, observed margin, near_m, take-off clearing x, y, radius); ``grids``:
+    the two point grids' arrays (:attr:`~tubefly.planning.pointgrid.PointGrid.arrays`);
+    ``views`` and ``frustum`` the observed-space records (``obs_mode`` 1 and 2; 0:
+    everything observed).
     """
     h, finest = cfg[0], cfg[1]
     fine, tf, sf, bf, sel, n_s = _prepare(t, p, v, a, j, tau0, length, h, finest, int(cfg[2]))
     unknown = _cut(
         fine, tf, sf, sel, n_s, _NO_OBS, observe, length, observed_only, fence, use_fence,
-        obs_mode, views, frustum, cfg[8], cfg[9],
+        obs_mode, views, frustum, cfg[8], cfg[9], cfg[10:13],
     )  # fmt: skip
     ub, ff, fail, pieces, spare, qc, qi, win = _trace_start(
         bf, sel, b, finest, int(cfg[3]), fine.shape[1]
@@ -546,6 +551,9 @@ def _config_vector(config: PlannerConfig, buffer_m: float) -> np.ndarray:
                 config.min_commit_s,
                 0.0,
                 config.observed_near_m,
+                0.0,  # the take-off clearing (x, y, radius), from the memory
+                0.0,
+                0.0,
             ],
             dtype=np.float64,
         )
@@ -637,6 +645,9 @@ def check_primitives(
     use_fence = fence is not None
     box = _NO_FENCE if fence is None else np.array([fence[0], fence[1]], dtype=np.float64)
     cfg = _config_vector(config, b)
+    clearing = getattr(memory, "clearing", None)
+    if clearing is not None:
+        cfg[10:13] = clearing
     grid = getattr(memory, "kernel_inputs", None)
     if grid is not None:
         grids, cell, views, frustum, mode = grid(config)
@@ -661,7 +672,7 @@ def check_primitives(
         ).reshape(sel.shape)
     unknown = _cut(
         fine, tf, sf, sel, n_s, obs, obs_mask, length, bool(config.observed_only), box,
-        use_fence, -1, _NO_VIEWS, _NO_FRUSTUM, 0.0, 0.0,
+        use_fence, -1, _NO_VIEWS, _NO_FRUSTUM, 0.0, 0.0, cfg[10:13],
     )  # fmt: skip
     ub, ff, fail, pieces, spare, qc, qi, win = _trace_start(
         bf, sel, b, cfg[1], config.trace_window_samples, fine.shape[1]

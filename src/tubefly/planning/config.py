@@ -100,6 +100,12 @@ class PlannerConfig(StrictModel):
         away_angles_deg: ``(full, away)``: horizontal angles from the goal direction, deg,
             up to which a candidate keeps the cruise speed and from which it flies at
             ``away_speed_mps`` (linear in the cosine between; assumed (60, 90)).
+        slow_factors: when no candidate can be committed to at its speed while moving,
+            the same directions are tried at these fractions of it, in order (assumed
+            (0.5, 0.25); () turns it off; not in RTIP.md, see
+            :meth:`~tubefly.planning.rtip.RtipPlanner._replan`).
+        slow_min_speed_mps: ... never below this speed, and only while the vehicle moves
+            at least this fast, m/s (assumed 0.5).
         guide: compare the candidates with the direction to a guide point down a
             cost-to-go over the map (:mod:`tubefly.planning.guide`) instead of the
             straight line to the goal (assumed True; not in RTIP.md; False: R-TIP's).
@@ -160,9 +166,16 @@ class PlannerConfig(StrictModel):
             it (horizontal field of view ``hfov_deg`` and range ``sensor_range_m`` of
             each cloud's camera pose); beyond, it counts as blocked (not in RTIP.md,
             which takes unobserved space as free; False restores that).
-        observed_near_m: space within this of the camera counts as observed, m
-            (assumed 1: the relaxed primitives may start off sideways, e.g. at 45 deg
-            from rest, before turning to their direction).
+        observed_near_m: without depth images (frustum test only), space within this
+            of the camera counts as observed, m (assumed 1: the relaxed primitives may
+            start off sideways, e.g. at 45 deg from rest, before turning to their
+            direction). With depth images nothing near the camera is taken as seen:
+            a disc no single view holds is tested against the union of the views, the
+            path's start (its disc was certified with the plan through it) and the
+            take-off clearing (:func:`~tubefly.planning.map.observed_disc`).
+        takeoff_clear_m: the vehicle takes off in a clearing of this radius (free of
+            obstacles, known without a view), m (assumed 2, the worlds' clearing round
+            the start; 0: none).
     """
 
     v_max_mps: float = Field(5.0, gt=0.0, allow_inf_nan=False)
@@ -194,6 +207,8 @@ class PlannerConfig(StrictModel):
     away_speed_mps: float = Field(1.5, gt=0.0, allow_inf_nan=False)
     away_angles_deg: tuple[float, float] = (60.0, 90.0)
     escape_min_m: float = Field(3.0, ge=0.0, allow_inf_nan=False)
+    slow_factors: tuple[float, ...] = (0.5, 0.25)
+    slow_min_speed_mps: float = Field(0.5, gt=0.0, allow_inf_nan=False)
     guide: bool = True
     guide_cell_m: float = Field(0.25, gt=0.0, allow_inf_nan=False)
     guide_lookahead_m: float = Field(4.0, gt=0.0, allow_inf_nan=False)
@@ -222,6 +237,7 @@ class PlannerConfig(StrictModel):
     batch_sizes: tuple[int, ...] = (3, 8)
     observed_only: bool = True
     observed_near_m: float = Field(1.0, ge=0.0, allow_inf_nan=False)
+    takeoff_clear_m: float = Field(2.0, ge=0.0, allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _consistent(self) -> PlannerConfig:
@@ -242,6 +258,8 @@ class PlannerConfig(StrictModel):
                 f"away_angles_deg must be (full, away) with 0 <= full < away <= 180 "
                 f"(got {self.away_angles_deg})"
             )
+        if any(not 0.0 < f < 1.0 for f in self.slow_factors):
+            raise ValueError(f"slow_factors must lie in (0, 1) (got {self.slow_factors})")
         return self
 
     @property

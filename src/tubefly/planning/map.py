@@ -24,9 +24,11 @@ free space instead of a voxel grid:
   That is ray casting: what lies in front of every return is free, what lies behind one
   is unknown, and so is what no view's frustum held. A pixel without a return (beyond
   range, or a dropout) counts as free to the range; a dropout inside an obstacle's image
-  is caught by its neighbours in the window. Space within ``near_m`` of the newest
-  camera position counts as observed: the vehicle is there (its own surroundings were
-  seen on the way in), and the narrow vertical field of view never holds it.
+  is caught by its neighbours in the window. Near the camera no single view holds a
+  disc of the buffer; there the views are taken together, point by point of the disc,
+  with the discs known free without a view (a path's start, whose disc the committed
+  plan certified, and the take-off clearing, :attr:`PlannerMap.clearing`):
+  :func:`observed_disc`.
 
 Without views (the caller gave no depth images) the horizontal frustum of each cloud's
 pose stands in for them, as :class:`~tubefly.planning.memory.CloudMemory` does.
@@ -130,10 +132,67 @@ def observed_point(
     return False
 
 
+_RING_OUTER = 12
+"""Points on a disc's rim in :func:`observed_disc`'s union test (the inner ring has 8)."""
+
+
+@njit(cache=True)
+def observed_disc(
+    qx: float,
+    qy: float,
+    qz: float,
+    margin: float,
+    known: np.ndarray,
+    depths: np.ndarray,
+    rotations: np.ndarray,
+    origins: np.ndarray,
+    focal_px: float,
+    max_range_m: float,
+    n_views: int,
+    newest: int,
+) -> bool:
+    """Whether the views together saw the disc of ``margin`` (m) around q (m, W) free.
+
+    One view that holds the whole disc (:func:`observed_point`) suffices. Near a camera
+    no view does (at 60 degrees a disc of the buffer needs more than twice its radius of
+    depth), so the disc is also observed when each of 21 points of it (the centre, 8 on
+    a ring at half the radius, 12 on the rim), with a disc of half the rim points'
+    spacing around each, was seen free by some view or lies in a disc known free:
+    ``known`` (k, 3) rows ``(x, y, radius)`` m, W (a path's start, whose disc of the
+    buffer the committed plan certified; the take-off clearing). That is the union of
+    what the views saw, at that resolution (a pole thinner than the spacing, 0.37
+    margin, could slip between).
+    """
+    args = (depths, rotations, origins, focal_px, max_range_m, n_views, newest)
+    if _in_known(qx, qy, margin, known) or observed_point(qx, qy, qz, margin, *args):
+        return True
+    if margin <= 0.0:
+        return False
+    sub = margin * math.sin(math.pi / _RING_OUTER)
+    for ring, count in ((margin, _RING_OUTER), (0.5 * margin, 8), (0.0, 1)):
+        for k in range(count):
+            a = 2.0 * math.pi * k / count
+            x = qx + ring * math.cos(a)
+            y = qy + ring * math.sin(a)
+            if not (_in_known(x, y, sub, known) or observed_point(x, y, qz, sub, *args)):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _in_known(x: float, y: float, margin: float, known: np.ndarray) -> bool:
+    """Whether the disc of ``margin`` (m) around (x, y) lies in one of the discs ``known``."""
+    for d in range(known.shape[0]):
+        if math.hypot(x - known[d, 0], y - known[d, 1]) + margin <= known[d, 2]:
+            return True
+    return False
+
+
 @njit(cache=True)
 def observed_nb(
     q: np.ndarray,
     margin: float,
+    known: np.ndarray,
     depths: np.ndarray,
     rotations: np.ndarray,
     origins: np.ndarray,
@@ -142,11 +201,11 @@ def observed_nb(
     n_views: int,
     newest: int,
 ) -> np.ndarray:
-    """:func:`observed_point` of each point of ``q`` ((m, 3) m, W), (m,) bool."""
+    """:func:`observed_disc` of each point of ``q`` ((m, 3) m, W), (m,) bool."""
     out = np.zeros(q.shape[0], dtype=np.bool_)
     for k in range(q.shape[0]):
-        out[k] = observed_point(
-            q[k, 0], q[k, 1], q[k, 2], margin, depths, rotations, origins, focal_px,
+        out[k] = observed_disc(
+            q[k, 0], q[k, 1], q[k, 2], margin, known, depths, rotations, origins, focal_px,
             max_range_m, n_views, newest,
         )  # fmt: skip
     return out
@@ -187,24 +246,26 @@ def seen_point(
     frustum: tuple,
     margin: float,
     near_m: float,
+    known: np.ndarray,
 ) -> bool:
     """:meth:`PlannerMap.observed` of one point, from :meth:`PlannerMap.kernel_inputs`.
 
-    ``mode`` 1: the views' test; 2: the poses' frustum; 0: everything observed. Points
-    within ``near_m`` (m) of the newest pose count as observed.
+    ``mode`` 1: the views' test (:func:`observed_disc`, with the discs ``known`` free);
+    2: the poses' frustum, and points within ``near_m`` (m) of the newest pose count as
+    observed; 0: everything observed.
     """
     if mode == 0:
         return True
     if mode == 1:
         depths, rot, org, focal, vrange, n_views, newest = views
-        seen = observed_point(qx, qy, qz, margin, depths, rot, org, focal, vrange, n_views, newest)
-    else:
-        origins, cos_yaw, sin_yaw, frange, cos_half = frustum
-        seen = in_frustum(qx, qy, origins, cos_yaw, sin_yaw, frange, cos_half)
-    poses = frustum[0]
-    if not seen and poses.shape[0] > 0:
-        o = poses.shape[0] - 1
-        seen = np.hypot(qx - poses[o, 0], qy - poses[o, 1]) <= near_m
+        return observed_disc(
+            qx, qy, qz, margin, known, depths, rot, org, focal, vrange, n_views, newest
+        )  # fmt: skip
+    origins, cos_yaw, sin_yaw, frange, cos_half = frustum
+    seen = in_frustum(qx, qy, origins, cos_yaw, sin_yaw, frange, cos_half)
+    if not seen and origins.shape[0] > 0:
+        o = origins.shape[0] - 1
+        seen = np.hypot(qx - origins[o, 0], qy - origins[o, 1]) <= near_m
     return seen
 
 
@@ -371,6 +432,9 @@ class PlannerMap:
         self.max_views = int(max_views)
         self.view_min_motion_m = float(view_min_motion_m)
         self.view_min_turn_rad = float(view_min_turn_rad)
+        self.clearing: tuple[float, float, float] | None = None
+        """``(x, y, radius)`` m, W: free space around the take-off point, known without a
+        view (the vehicle is placed in a clearing; the planner sets it)."""
         # (points, their voxel keys, box lo, box hi) of each sealed chunk
         self._chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._fresh: list[np.ndarray] = []
@@ -561,19 +625,22 @@ class PlannerMap:
         range_m: float,
         near_m: float,
         margin_m: float = 0.0,
+        known: np.ndarray | None = None,
     ) -> np.ndarray:
         """Whether each query point ((m, 3) m, W) was observed free, (m,) bool.
 
         With depth views: the ray-cast test of the module docstring, with a disc of
-        ``margin_m`` (m) around each point. Without: within ``range_m`` (m) and
-        ``half_fov_rad`` (rad) of some cloud's pose, horizontally. Either way, points
-        within ``near_m`` (m) of the newest camera position count as observed.
+        ``margin_m`` (m) around each point (:func:`observed_disc`), the discs ``known``
+        free ((k, 3) rows ``(x, y, radius)``) and the take-off clearing counting as seen.
+        Without: within ``range_m`` (m) and ``half_fov_rad`` (rad) of some cloud's pose,
+        horizontally, or within ``near_m`` (m) of the newest camera position.
         """
         q = np.ascontiguousarray(np.asarray(query_world, dtype=float).reshape(-1, 3))
         if self._n_views > 0 and self._depths is not None:
-            seen = observed_nb(
+            return observed_nb(
                 q,
                 float(margin_m),
+                self.known_discs(known),
                 self._depths,
                 self._rot,
                 self._org,
@@ -582,7 +649,7 @@ class PlannerMap:
                 self._n_views,
                 self._newest_view,
             )
-        elif self._poses:
+        if self._poses:
             origins = np.array([o for o, _ in self._poses])
             yaws = np.array([y for _, y in self._poses])
             dx = q[:, None, 0] - origins[None, :, 0]
@@ -596,6 +663,16 @@ class PlannerMap:
             origin = self._poses[-1][0]
             seen |= np.hypot(q[:, 0] - origin[0], q[:, 1] - origin[1]) <= near_m
         return seen
+
+    def known_discs(self, extra: np.ndarray | None = None) -> np.ndarray:
+        """Discs known free without a view: (k, 3) rows ``(x, y, radius)`` m, W.
+
+        The take-off clearing (:attr:`clearing`) and ``extra``.
+        """
+        rows = [] if self.clearing is None else [np.asarray(self.clearing, dtype=float)]
+        if extra is not None:
+            rows.extend(np.asarray(extra, dtype=float).reshape(-1, 3))
+        return np.array(rows, dtype=float).reshape(-1, 3)
 
     def kernel_inputs(self, config: object) -> tuple:
         """What :func:`~tubefly.planning.check.check_primitives` compiles against.

@@ -93,8 +93,14 @@ Deviations from RTIP.md, and why
   as far as the map's depth images saw it free, with a disc of the buffer around each
   sample (ray casting: in front of every return in the pixels around it, within
   range). RTIP.md takes everything not seen as free; a pole behind another, or beside
-  a turn the yaw had not yet brought into view, was then flown into. Space within
-  ``observed_near_m`` of the camera counts as observed (the vehicle is there).
+  a turn the yaw had not yet brought into view, was then flown into. Near the camera,
+  where no single 60-degree view holds a disc of the buffer, the views are taken
+  together (:func:`~tubefly.planning.map.observed_disc`), with the path's start (its
+  disc was certified with the plan through it) and the take-off clearing
+  (``takeoff_clear_m``) known free. Before, everything within 1 m of the camera counted
+  as observed: in the safety sweep a path beside a pole that had stayed just outside
+  the field of view all the way in passed 0.38 m from its surface with a 0.72 m buffer
+  (world 2, seed 137; the vehicle missed it by 3 cm).
 - Directions are sampled in the level frame of the **estimated** heading (the camera
   sees where the vehicle points), not the full attitude: the pitch of forward flight
   would tilt the candidates toward the ground.
@@ -127,6 +133,13 @@ Deviations from RTIP.md, and why
   1.5 m/s from 90 degrees): at
   5 m/s a vehicle backing out of a pocket turned on a 5 m radius and flew tens of
   metres back before its view came round to the goal (world 1, seed 7: 28 m).
+- When no candidate can be committed to at its speed while moving, the same directions
+  are tried at half and at a quarter of it (``slow_factors``, never below
+  ``slow_min_speed_mps``) before the plan in force runs on to its backup: a slower
+  candidate's backup needs less certified length, and at 5 m/s a gap seen late off
+  the line (or a turn whose far side the camera has not yet seen) made the vehicle stop,
+  scan and start again (``tests/unit/test_rtip.py``: a gap 2 m off the line cost three
+  backup stops and 8 s).
 - Phi gives way to the plan (in :class:`~tubefly.sim.loop.Perception`): the layer may
   widen only if the committed plan keeps the larger buffer, and a cycle that could
   commit to nothing asks the Phi law for its thinnest layer.
@@ -269,6 +282,8 @@ class RtipPlanner:
                 keep_radius_m=config.map_keep_radius_m,
                 max_views=config.map_max_views,
             )
+            if config.takeoff_clear_m > 0.0:
+                self.memory.clearing = (float(start[0]), float(start[1]), config.takeoff_clear_m)
         else:
             self.memory = CloudMemory(
                 n_stored=config.memory_clouds,
@@ -716,6 +731,21 @@ class RtipPlanner:
         search = self._search(
             cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length, min_clear
         )
+        # nothing can be committed to at these speeds while moving: the same directions,
+        # slower (a slower candidate's backup needs less certified length)
+        speed = float(np.linalg.norm(state[1]))
+        tried = speeds
+        for factor in cfg.slow_factors if speed >= cfg.slow_min_speed_mps else ():
+            if search.chosen is not None:
+                break
+            slower = np.maximum(factor * speeds, np.minimum(speeds, cfg.slow_min_speed_mps))
+            if np.array_equal(slower, tried):
+                continue
+            tried = slower
+            cands = build_candidates(state, dirs, cfg, speed_mps=slower)
+            search = self._search(
+                cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length, min_clear
+            )
         if search.chosen == -1:  # keep the current primitive
             return False, search, False
         extends = t_s + search.backup_rel > self._branch_s + cfg.replan_min_gain_s
