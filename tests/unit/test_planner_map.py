@@ -141,25 +141,3 @@ def test_the_sky_without_returns_is_free_to_the_range_only() -> None:
     kw = {"half_fov_rad": math.radians(30.0), "range_m": 6.0, "near_m": 0.5}
     assert m.observed(np.array([[5.0, 0.0, 1.5]]), **kw, margin_m=0.5).all()
     assert not m.observed(np.array([[5.8, 0.0, 1.5]]), **kw, margin_m=0.5).any()
-
-
-def test_points_beyond_the_keep_range_are_planned_on_in_the_newest_cloud_only() -> None:
-    cam = DepthCamera()
-    p = np.array([0.0, 0.0, 1.5])
-    away = np.array([0.0, 0.0, 0.0, 1.0])  # yaw pi: sees nothing of the wall
-    probe = np.array([[5.0 - 0.15, 0.2, 1.5]])  # a pole's face toward the camera
-    for x_wall, kept in ((5.0, False), (3.5, True)):
-        m = PlannerMap(keep_range_m=4.0)
-        add_frame(m, cam, wall_world(x_wall), 0.0, p)
-        face = np.array([[x_wall - 0.15, 0.2, 1.5]])
-        assert m.distance(face, 1.0)[0] < 0.05  # the newest cloud holds the wall
-        pts = m.points()
-        on_wall = (np.abs(pts[:, 0] - face[0, 0]) < 0.3) & (pts[:, 2] > 0.2)
-        assert bool(on_wall.any()) is kept  # (the ground within 4 m is kept either way)
-        add_frame(m, cam, wall_world(x_wall), 0.1, p, away)
-        assert bool(m.distance(face, 1.0)[0] < 0.05) is kept
-    # without a range every point is kept
-    m = PlannerMap()
-    add_frame(m, cam, wall_world(5.0), 0.0, p)
-    add_frame(m, cam, wall_world(5.0), 0.1, p, away)
-    assert m.distance(probe, 1.0)[0] < 0.05

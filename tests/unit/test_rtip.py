@@ -637,24 +637,16 @@ def test_a_gap_seen_late_is_flown_through_slower_instead_of_stopping() -> None:
     assert through_s_rtip > through_s + 3.0
 
 
-@pytest.mark.parametrize(
-    ("guide", "keep_range_m", "gets_out"),
-    [(True, math.inf, True), (True, 4.0, False), (False, math.inf, False)],
-)
-def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(
-    guide: bool, keep_range_m: float, gets_out: bool
-) -> None:
+@pytest.mark.parametrize("guide", [False, True])
+def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(guide: bool) -> None:
     """In a dead end (a wall ahead, walls on both sides) the backup stops the vehicle;
     at rest it does not hop on short certified paths (a commitment from rest is
     certified for escape_min_m, less in proportion to the scan's turn so far). With the
     guide it turns until it faces the way out and flies out at speed (the guide's way
-    round leads out), if the map keeps every point. Without the guide (RTIP.md's costs
-    prefer the goal's side), or with the default map_keep_range_m (4 m: the side walls
-    are in the 60-degree view only from more than 4 m, so the guide never holds them),
-    it crosses the dead end from wall to wall, each commit certified for the escape
-    length, and is not out in 20 s: measured, and asserted as such, so a change shows
-    here."""
-    cfg = CFG.model_copy(update={"guide": guide, "map_keep_range_m": keep_range_m})
+    round leads out). Without it (RTIP.md's costs prefer the goal's side) it crosses
+    the dead end from wall to wall, each commit certified for the escape length, and
+    is not out in 20 s: measured, and asserted as such, so a change shows here."""
+    cfg = CFG.model_copy(update={"guide": guide})
     wall_x = 12.0
     poles = dead_end(wall_x, wall_half_width_m=2.5)
     pl = RtipPlanner(cfg, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
@@ -677,7 +669,7 @@ def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(
         if r.t_s > 4.0 and fl.position[k, 0] < 2.0:
             break  # out of the dead end
     assert commits >= 1
-    if not gets_out:
+    if not guide:
         assert fl.position[:, 0][fl.t > 4.0].min() > 2.0  # still inside
         return
     assert n_rests <= 2

@@ -126,12 +126,6 @@ class PlannerConfig(StrictModel):
             :class:`~tubefly.planning.map.PlannerMap`; ``clouds``: RTIP.md's memory of
             the last clouds, for ablations).
         map_voxel_m: persistent map: one kept point per cube of this side, m (0.05).
-        map_keep_range_m: persistent map: only points seen within this range are kept, m
-            (assumed 4; farther ones are planned on in the newest cloud only, and the
-            views keep their space unknown behind them: a point's depth noise grows as
-            1.5e-3 z^2, 5 cm sigma at 6 m, and the first point of each voxel kept for ever
-            made the poles the vehicle lingered near up to 0.2 m fatter in the map,
-            closing gaps it then flew through; inf keeps every point).
         map_keep_radius_m: persistent map: points farther than this are forgotten, m
             (12).
         map_max_views: persistent map: depth images kept as free-space records (64).
@@ -225,7 +219,6 @@ class PlannerConfig(StrictModel):
     map: MapKind = MapKind.PERSISTENT
     map_voxel_m: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     map_keep_radius_m: float = Field(12.0, gt=0.0, allow_inf_nan=False)
-    map_keep_range_m: float = Field(4.0, gt=0.0)
     map_max_views: int = Field(64, ge=1, le=4096)
     observed_margin_fraction: float = Field(1.0, ge=0.0, le=2.0)
     knn_k: int = Field(1, ge=1)

@@ -299,14 +299,11 @@ def _take_cloud(
     newest: tuple,
     kept: tuple,
     inv_cell: float,
-    origin: np.ndarray,
-    keep_range_m: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Take a cloud into the map's compiled structures; its finite and its new points.
 
-    Each finite point within ``keep_range_m`` (m) of ``origin`` (3,) has its voxel
-    (``floor(x / voxel_m)`` per axis) inserted into the set ``table``; the first point
-    of each new voxel is new. The finite points fill the
+    Each finite point's voxel (``floor(x / voxel_m)`` per axis) is inserted into the set
+    ``table``; the first point of each new voxel is new. The finite points fill the
     ``newest`` grid (emptied first), the new ones join the ``kept`` grid (both with room
     already, until their tables are half full). Returns ``(finite (k, 3), new (m, 3),
     their voxel keys (m,), rows of finite in the newest grid, rows of new in the kept
@@ -324,15 +321,12 @@ def _take_cloud(
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             continue
         finite[k, 0], finite[k, 1], finite[k, 2] = x, y, z
-        k += 1
-        dx, dy, dz = x - origin[0], y - origin[1], z - origin[2]
-        if dx * dx + dy * dy + dz * dz > keep_range_m * keep_range_m:
-            continue  # in the newest cloud only
         key = pack_cell(math.floor(x / voxel_m), math.floor(y / voxel_m), math.floor(z / voxel_m))
         if set_insert(table, key, bits):
-            new_idx[m] = k - 1
+            new_idx[m] = k
             new_key[m] = key
             m += 1
+        k += 1
     order = _key_order(new_key[:m])
     finite = finite[:k].copy()
     new_pts = finite[new_idx[:m][order]]
@@ -418,8 +412,6 @@ class PlannerMap:
         view_min_motion_m: a new view is kept once the camera moved this far since the
             last kept one, m (assumed 0.25) ...
         view_min_turn_rad: ... or turned this much, rad (assumed 0.1).
-        keep_range_m: only points seen within this of the camera are kept (the farther
-            ones are in the newest cloud only), m (inf: all).
     """
 
     def __init__(
@@ -431,7 +423,6 @@ class PlannerMap:
         max_views: int = 64,
         view_min_motion_m: float = 0.25,
         view_min_turn_rad: float = 0.1,
-        keep_range_m: float = math.inf,
     ) -> None:
         if voxel_m <= 0.0 or keep_radius_m <= 0.0 or max_views < 1:
             raise ValueError("voxel_m > 0, keep_radius_m > 0 and max_views >= 1 are required")
@@ -441,7 +432,6 @@ class PlannerMap:
         self.max_views = int(max_views)
         self.view_min_motion_m = float(view_min_motion_m)
         self.view_min_turn_rad = float(view_min_turn_rad)
-        self.keep_range_m = float(keep_range_m)
         self.clearing: tuple[float, float, float] | None = None
         """``(x, y, radius)`` m, W: free space around the take-off point, known without a
         view (the vehicle is placed in a clearing; the planner sets it)."""
@@ -493,8 +483,6 @@ class PlannerMap:
         finite, new_pts, new_keys, done_newest, done_kept = _take_cloud(
             pts, self.voxel_m, self._voxels.table, self._voxels.bits, self.newest_grid.arrays,
             self._grid.arrays, 1.0 / GRID_CELL_M,
-            np.zeros(3) if origin_m is None else np.asarray(origin_m, dtype=np.float64),
-            math.inf if origin_m is None else self.keep_range_m,
         )  # fmt: skip
         if done_newest < len(finite):  # the grids' tables filled up: grow them, go on
             self.newest_grid.insert(finite, done_newest)
@@ -607,14 +595,6 @@ class PlannerMap:
         """Every kept point, (n, 3) m, W (tests and plots; the newest cloud not repeated)."""
         parts = [c[0] for c in self._chunks] + self._fresh
         return np.concatenate(parts) if parts else np.zeros((0, 3))
-
-    def planning_points(self) -> np.ndarray:
-        """The points distances are taken to, (n, 3) m, W.
-
-        The kept ones and the newest cloud's (a point of both appears twice).
-        """
-        newest = self._newest_pts if self._newest_pts is not None else np.zeros((0, 3))
-        return np.concatenate([self.points(), newest])
 
     @property
     def n_views(self) -> int:

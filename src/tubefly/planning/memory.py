@@ -176,10 +176,6 @@ class CloudMemory:
         trees = [c.tree.data for c in self.clouds() if c.tree is not None]
         return np.concatenate(trees) if trees else np.zeros((0, 3))
 
-    def planning_points(self) -> np.ndarray:
-        """The points distances are taken to, (n, 3) m, W: :meth:`points`."""
-        return self.points()
-
     def distance(self, query_world: np.ndarray, upper_bound_m: float = np.inf) -> np.ndarray:
         """R-TIP distance to the obstacles of each query point, m, capped at the bound.
 

@@ -106,17 +106,9 @@ Deviations from RTIP.md, and why
   would tilt the candidates toward the ground.
 - The soft jerk (5 m/s^3) is used for a small change only when it cannot overshoot
   (:mod:`tubefly.planning.primitives`).
-- Memory: the persistent map keeps every point seen within ``map_keep_range_m`` (4 m)
-  of the camera while it is within ``map_keep_radius_m`` (RTIP.md: the last four
-  clouds, stored at most once a second; a vehicle that turned away forgot the poles
-  beside it). Farther points are planned on in the newest cloud only (the views keep
-  the space behind them unknown): their depth noise (5 cm sigma at 6 m) kept for ever,
-  one point per voxel, made poles up to 0.2 m fatter where the vehicle lingered, and
-  closed gaps; on 54 safety-sweep flights (24 failed), 19 failures reached the goal
-  with the range and 1 success did not. The guide takes the newest cloud too. What it
-  costs: a wall seen only from beyond the range (a corridor's sides, in a 60-degree
-  view) is unknown to the guide once out of view (a synthetic dead end is not left in
-  20 s: ``tests/unit/test_rtip.py``).
+- Memory: the persistent map keeps every point seen within ``map_keep_radius_m``
+  (RTIP.md: the last four clouds, stored at most once a second; a vehicle that turned
+  away forgot the poles beside it).
 - Stuck at rest on a stop (every candidate blocked), the vehicle turns in place at the
   yaw-rate limit to bring new directions into view; R-TIP would wait. While it turns, a
   candidate is taken only if it is certified for ``escape_min_m`` (3 m, or to the
@@ -288,7 +280,6 @@ class RtipPlanner:
             self.memory = PlannerMap(
                 voxel_m=config.map_voxel_m,
                 keep_radius_m=config.map_keep_radius_m,
-                keep_range_m=config.map_keep_range_m,
                 max_views=config.map_max_views,
             )
             if config.takeoff_clear_m > 0.0:
@@ -673,7 +664,7 @@ class RtipPlanner:
         if self._guide is not None:  # the way round what the map holds (guide.py)
             pts = None
             if self._guide.due(t_s):
-                pts = self.memory.planning_points()
+                pts = self.memory.points()
                 pts = pts[(pts[:, 2] >= cfg.z_min_m) & (pts[:, 2] <= cfg.z_max_m + buffer_m)]
             guided = self._guide.direction(t_s, p, pts, buffer_m)
             if guided is not None:
