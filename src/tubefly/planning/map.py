@@ -138,18 +138,7 @@ _RING_OUTER = 12
 
 @njit(cache=True)
 def observed_disc(
-    qx: float,
-    qy: float,
-    qz: float,
-    margin: float,
-    known: np.ndarray,
-    depths: np.ndarray,
-    rotations: np.ndarray,
-    origins: np.ndarray,
-    focal_px: float,
-    max_range_m: float,
-    n_views: int,
-    newest: int,
+    qx: float, qy: float, qz: float, margin: float, known: np.ndarray, views: tuple
 ) -> bool:
     """Whether the views together saw the disc of ``margin`` (m) around q (m, W) free.
 
@@ -161,10 +150,10 @@ def observed_disc(
     ``known`` (k, 3) rows ``(x, y, radius)`` m, W (a path's start, whose disc of the
     buffer the committed plan certified; the take-off clearing). That is the union of
     what the views saw, at that resolution (a pole thinner than the spacing, 0.37
-    margin, could slip between).
+    margin, could slip between). ``views``: :func:`observed_point`'s records, ``(depths,
+    rotations, origins, focal px, range m, count, newest)``.
     """
-    args = (depths, rotations, origins, focal_px, max_range_m, n_views, newest)
-    if _in_known(qx, qy, margin, known) or observed_point(qx, qy, qz, margin, *args):
+    if _in_known(qx, qy, margin, known) or observed_point(qx, qy, qz, margin, *views):
         return True
     if margin <= 0.0:
         return False
@@ -174,7 +163,7 @@ def observed_disc(
             a = 2.0 * math.pi * k / count
             x = qx + ring * math.cos(a)
             y = qy + ring * math.sin(a)
-            if not (_in_known(x, y, sub, known) or observed_point(x, y, qz, sub, *args)):
+            if not (_in_known(x, y, sub, known) or observed_point(x, y, qz, sub, *views)):
                 return False
     return True
 
@@ -189,25 +178,11 @@ def _in_known(x: float, y: float, margin: float, known: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def observed_nb(
-    q: np.ndarray,
-    margin: float,
-    known: np.ndarray,
-    depths: np.ndarray,
-    rotations: np.ndarray,
-    origins: np.ndarray,
-    focal_px: float,
-    max_range_m: float,
-    n_views: int,
-    newest: int,
-) -> np.ndarray:
+def observed_nb(q: np.ndarray, margin: float, known: np.ndarray, views: tuple) -> np.ndarray:
     """:func:`observed_disc` of each point of ``q`` ((m, 3) m, W), (m,) bool."""
     out = np.zeros(q.shape[0], dtype=np.bool_)
     for k in range(q.shape[0]):
-        out[k] = observed_disc(
-            q[k, 0], q[k, 1], q[k, 2], margin, known, depths, rotations, origins, focal_px,
-            max_range_m, n_views, newest,
-        )  # fmt: skip
+        out[k] = observed_disc(q[k, 0], q[k, 1], q[k, 2], margin, known, views)
     return out
 
 
@@ -257,10 +232,7 @@ def seen_point(
     if mode == 0:
         return True
     if mode == 1:
-        depths, rot, org, focal, vrange, n_views, newest = views
-        return observed_disc(
-            qx, qy, qz, margin, known, depths, rot, org, focal, vrange, n_views, newest
-        )  # fmt: skip
+        return observed_disc(qx, qy, qz, margin, known, views)
     origins, cos_yaw, sin_yaw, frange, cos_half = frustum
     seen = in_frustum(qx, qy, origins, cos_yaw, sin_yaw, frange, cos_half)
     if not seen and origins.shape[0] > 0:
@@ -637,18 +609,8 @@ class PlannerMap:
         """
         q = np.ascontiguousarray(np.asarray(query_world, dtype=float).reshape(-1, 3))
         if self._n_views > 0 and self._depths is not None:
-            return observed_nb(
-                q,
-                float(margin_m),
-                self.known_discs(known),
-                self._depths,
-                self._rot,
-                self._org,
-                self._focal,
-                min(self._range, float(range_m)),
-                self._n_views,
-                self._newest_view,
-            )
+            views = self._views(float(range_m))
+            return observed_nb(q, float(margin_m), self.known_discs(known), views)
         if self._poses:
             origins = np.array([o for o, _ in self._poses])
             yaws = np.array([y for _, y in self._poses])
@@ -674,6 +636,22 @@ class PlannerMap:
             rows.extend(np.asarray(extra, dtype=float).reshape(-1, 3))
         return np.array(rows, dtype=float).reshape(-1, 3)
 
+    def _views(self, range_m: float) -> tuple:
+        """The depth views as the kernels take them (:func:`observed_point`).
+
+        The range is capped at ``range_m`` (m).
+        """
+        depths = _NO_DEPTHS if self._depths is None else self._depths
+        return (
+            depths,
+            self._rot,
+            self._org,
+            self._focal,
+            min(self._range, range_m),
+            self._n_views,
+            self._newest_view,
+        )
+
     def kernel_inputs(self, config: object) -> tuple:
         """What :func:`~tubefly.planning.check.check_primitives` compiles against.
 
@@ -694,16 +672,7 @@ class PlannerMap:
             else:
                 self._frustum = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
         frustum = (*self._frustum, range_m, math.cos(half))
-        depths = _NO_DEPTHS if self._depths is None else self._depths
-        views = (
-            depths,
-            self._rot,
-            self._org,
-            self._focal,
-            min(self._range, range_m),
-            self._n_views,
-            self._newest_view,
-        )
+        views = self._views(range_m)
         mode = 1 if (self._n_views > 0 and self._depths is not None) else (2 if self._poses else 0)
         return (self._grid.arrays, self.newest_grid.arrays), GRID_CELL_M, views, frustum, mode
 
