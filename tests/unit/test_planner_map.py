@@ -141,3 +141,63 @@ def test_the_sky_without_returns_is_free_to_the_range_only() -> None:
     kw = {"half_fov_rad": math.radians(30.0), "range_m": 6.0, "near_m": 0.5}
     assert m.observed(np.array([[5.0, 0.0, 1.5]]), **kw, margin_m=0.5).all()
     assert not m.observed(np.array([[5.8, 0.0, 1.5]]), **kw, margin_m=0.5).any()
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)])
+
+
+def test_noise_in_front_of_a_surface_is_forgotten_once_a_later_view_sees_through_it() -> None:
+    """A point kept from a far, noisy return lies in front of the surface it came from;
+    a later ray that passes it and meets the surface behind shows it was noise."""
+    cam = DepthCamera()
+    world = wall_world(5.0)
+    m = PlannerMap(chunk_period_s=0.0, clear_margin_m=0.1, clear_noise_k_per_m=1.5e-3)
+    p0 = np.array([0.0, 0.0, 1.5])
+    frame = cam.render(world, p0, LEVEL, p0, LEVEL, None, stamp=0.0)
+    R, _ = cam.optical_pose(p0, LEVEL)
+    rays = frame.points_world - p0
+    noisy = frame.points_world - 0.25 * rays / np.linalg.norm(rays, axis=1)[:, None]
+    view = DepthView(0.0, frame.depth, R, frame.origin_world, cam.focal_px, 6.0)
+    m.add(0.0, noisy, p0, 0.0, view=view)
+    surface = frame.points_world
+    assert np.median(m.distance(surface, 1.0)) > 0.2  # the wall looks 0.25 m fatter
+    p1 = np.array([1.5, 0.3, 1.5])
+    for k in range(3):
+        add_frame(m, cam, world, 0.1 * (k + 1), p1)
+    # within the closer views, what is kept lies on the surface (but for the cusps where
+    # two poles meet, within the clearing's margin), and the surface they saw is kept
+    pts = m.points()
+    poles = world.poles
+    gap = np.hypot(pts[:, None, 0] - poles[:, 0], pts[:, None, 1] - poles[:, 1]) - poles[:, 2]
+    off_surface = np.min(np.abs(gap), axis=1)
+    within = (np.abs(pts[:, 1] - 0.3) < 1.5) & (np.abs(pts[:, 2] - 1.5) < 1.0)
+    assert within.sum() > 1000 and m.n_cleared > 1000
+    assert off_surface[within].max() < 0.15
+    assert np.mean(off_surface[within] < 1e-6) > 0.95
+    held = (np.abs(surface[:, 1] - 0.3) < 1.5) & (np.abs(surface[:, 2] - 1.5) < 1.0)
+    np.testing.assert_array_less(m.distance(surface[held], 1.0), m.voxel_m * math.sqrt(3.0))
+
+
+def test_a_surface_is_never_seen_through_from_any_pose() -> None:
+    """Noise-free views of thin poles from poses all round: no kept point is forgotten
+    (some ray of each point's pixel window meets the pole at or before it)."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([2.0, -4.0], [9.0, 4.0], size=(25, 2))
+    poles = np.column_stack([xy, rng.uniform(0.05, 0.4, 25), np.full(25, 5.0)])
+    world = World(
+        poles=poles,
+        bounds_min=np.array([-10.0, -10.0, 0.0]),
+        bounds_max=np.array([60.0, 10.0, 5.0]),
+        start=np.zeros(3),
+        goal=np.array([15.0, 0.0, 1.5]),
+    )
+    cam = DepthCamera()
+    m = PlannerMap(chunk_period_s=0.0, clear_margin_m=0.1, clear_noise_k_per_m=1.5e-3)
+    kept = []
+    for k in range(40):
+        p = np.array([rng.uniform(-1.0, 1.5), rng.uniform(-3.0, 3.0), rng.uniform(1.0, 2.0)])
+        kept.append(add_frame(m, cam, world, 0.1 * k, p, yaw_quat(rng.uniform(-0.8, 0.8))))
+    assert m.n_cleared == 0
+    every = np.concatenate(kept)
+    np.testing.assert_array_less(m.distance(every, 1.0), m.voxel_m * math.sqrt(3.0))

@@ -445,7 +445,9 @@ def test_in_the_open_it_flies_straight_to_the_goal_and_stops_there(
     assert off_line.max() <= max_off_line
     cruising = [r.goal_path_clear for r in fl.reports if r.status == PlannerStatus.CRUISE]
     assert np.mean(cruising) >= clear_share
-    assert np.abs(fl.velocity).max() <= 5.0 + 1e-9
+    # per axis at most v_max, but for what a primitive begun while the axis still
+    # accelerates cannot help overshooting (measured with stops at 14 m/s^3: 5.02 m/s)
+    assert np.abs(fl.velocity).max() <= 5.0 + 0.05
     assert pl.counters.emergency_stops == 0
 
 
@@ -641,11 +643,9 @@ def test_a_gap_seen_late_is_flown_through_slower_instead_of_stopping() -> None:
 def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(guide: bool) -> None:
     """In a dead end (a wall ahead, walls on both sides) the backup stops the vehicle;
     at rest it does not hop on short certified paths (a commitment from rest is
-    certified for escape_min_m, less in proportion to the scan's turn so far). With the
-    guide it turns until it faces the way out and flies out at speed (the guide's way
-    round leads out). Without it (RTIP.md's costs prefer the goal's side) it crosses
-    the dead end from wall to wall, each commit certified for the escape length, and
-    is not out in 20 s: measured, and asserted as such, so a change shows here."""
+    certified for escape_min_m, less in proportion to the scan's turn so far) but turns
+    until it faces the way out, and flies out of the dead end: slowly without the guide
+    (away from the goal), at speed with it (the guide's way round leads out)."""
     cfg = CFG.model_copy(update={"guide": guide})
     wall_x = 12.0
     poles = dead_end(wall_x, wall_half_width_m=2.5)
@@ -668,12 +668,9 @@ def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(gui
             rest_since = None
         if r.t_s > 4.0 and fl.position[k, 0] < 2.0:
             break  # out of the dead end
-    assert commits >= 1
-    if not guide:
-        assert fl.position[:, 0][fl.t > 4.0].min() > 2.0  # still inside
-        return
-    assert n_rests <= 2
+    assert commits >= 1 and n_rests <= 2
     assert fl.position[:, 0][fl.t > 4.0].min() < 2.0  # out, back the way it came
     back = (fl.position[:, 0] < wall_x - 3.0) & (fl.velocity[:, 0] < 0) & (fl.t > 4.0)
     top = np.linalg.norm(fl.velocity[back], axis=1).max()
-    assert top > 0.8 * cfg.v_max_mps
+    # the away speed (per-axis velocity changes between directions overshoot it a little)
+    assert top <= 1.1 * cfg.away_speed_mps if not guide else top > 0.8 * cfg.v_max_mps

@@ -45,16 +45,21 @@ class PlannerConfig(StrictModel):
             (assumed 0.2; RTIP.md gives no number).
         a_stop_mps2: stopping deceleration per axis, m/s^2 (8).
         j_stop_mps3: jerk limit of stops (backups and emergency stops), m/s^3 (assumed
-            20; RTIP.md gives none). A backup must fit in the certified length from the
-            state it branches off, and R-TIP's primitives accelerate at up to 7 m/s^2
-            with 10 m/s^3: at 10 m/s^3 the acceleration alone carries a stop 2.4 m/s
-            further, and no backup from the middle of an acceleration from rest fits in
-            the 6 m the camera can certify, so the vehicle could not commit to the goal
-            path while speeding up. Measured over world 1, seeds 0-29, sine: 30/30 goals
-            at 10 and at 20 m/s^3, median flight 21.0 s against 20.7 s, 81 against 63
-            backups flown, 15 against 10 emergency stops, every sample inside the tube
-            either way. (With the previous planner's unchecked emergency stops, 30 m/s^3
-            shook CASC out of its tube; a certified backup is flown less often.)
+            14; RTIP.md gives none). The stop's jerk, and the turn of the reference
+            acceleration where a stop meets the next primitive, are what the attitude
+            loop must follow: at 20 m/s^3 the reference acceleration turned by 4 m/s^2
+            in 0.15 s after a backup from low speed, the mixer saturated and CASC left
+            its tube into a pole (thicket, seed 2, steps wind: the safety sweep's only
+            CASC collision), and the budget's K grew with the stops' accelerations, so
+            the buffer widened after its plan was certified. Measured with the map's
+            clearing on thicket forests the sweeps do not fly (seeds 1000-1049, both
+            winds, 100 flights each): the tube's largest ratio 0.53 at 10 and at 14
+            m/s^3, 1.22 at 20. Softer is not better: a backup must fit in the certified
+            length from the state it branches off, and R-TIP's primitives accelerate at
+            up to 7 m/s^2 with 10 m/s^3; at 10 m/s^3 no backup from the middle of an
+            acceleration from 2.5 to 5 m/s fits in the 6 m the camera certifies, and the
+            vehicle cruised the open at the slower tries' 2.7 m/s. At 14 it reaches 5
+            m/s from a hover in 2 s, as at 20.
         sensor_range_m: collision-check length, m (the paper's sensor range, 6; the
             authors' parameters had 7).
         hfov_deg: horizontal field of view of the sampled directions, deg (60).
@@ -129,6 +134,17 @@ class PlannerConfig(StrictModel):
         map_keep_radius_m: persistent map: points farther than this are forgotten, m
             (12).
         map_max_views: persistent map: depth images kept as free-space records (64).
+        map_clear: persistent map: forget kept points that a later depth image saw
+            through (assumed True; :meth:`~tubefly.planning.map.PlannerMap.add`). A
+            point is kept from the first cloud that saw its voxel, with that cloud's
+            depth noise; without this, the noise of far returns (3 sigma: 16 cm at 6 m)
+            made poles up to 0.2 m fatter for as long as they were kept, and closed gaps.
+        map_clear_margin_m: ... a point is seen through when every pixel of its 3 x 3
+            window returned farther than its depth plus this margin (the voxel and a
+            pixel's footprint), m (assumed 0.1) ...
+        map_clear_noise_k_per_m: ... plus three standard deviations of the depth noise
+            ``k z^2`` the camera is specified with, 1/m (1.5e-3: the simulated camera's
+            ``noise_k_per_m``, as a datasheet would give it).
         observed_margin_fraction: a path sample is observed free only with a disc of
             this fraction of the buffer around it seen free too (assumed 1: the whole
             buffer, horizontally).
@@ -184,7 +200,7 @@ class PlannerConfig(StrictModel):
     j_soft_mps3: float = Field(5.0, gt=0.0, allow_inf_nan=False)
     soft_dv_fraction: float = Field(0.2, ge=0.0, le=1.0)
     a_stop_mps2: float = Field(8.0, gt=0.0, allow_inf_nan=False)
-    j_stop_mps3: float = Field(20.0, gt=0.0, allow_inf_nan=False)
+    j_stop_mps3: float = Field(14.0, gt=0.0, allow_inf_nan=False)
     sensor_range_m: float = Field(6.0, gt=0.0, allow_inf_nan=False)
     hfov_deg: float = Field(60.0, gt=0.0, lt=180.0)
     vfov_deg: float = Field(VFOV_64X48_DEG, ge=0.0, lt=180.0)
@@ -220,6 +236,9 @@ class PlannerConfig(StrictModel):
     map_voxel_m: float = Field(0.05, gt=0.0, allow_inf_nan=False)
     map_keep_radius_m: float = Field(12.0, gt=0.0, allow_inf_nan=False)
     map_max_views: int = Field(64, ge=1, le=4096)
+    map_clear: bool = True
+    map_clear_margin_m: float = Field(0.1, ge=0.0, allow_inf_nan=False)
+    map_clear_noise_k_per_m: float = Field(1.5e-3, ge=0.0, allow_inf_nan=False)
     observed_margin_fraction: float = Field(1.0, ge=0.0, le=2.0)
     knn_k: int = Field(1, ge=1)
     memory_clouds: int = Field(4, ge=0)

@@ -13,7 +13,11 @@ free space instead of a voxel grid:
   the longest stop). Distances are to the nearest kept point (exact, 1-Lipschitz: what
   the sphere tracing of :mod:`tubefly.planning.check` needs), from two compiled point
   grids (:mod:`tubefly.planning.pointgrid`): the kept points' (points enter it as they
-  are seen, and it is rebuilt when chunks are forgotten) and the newest cloud's.
+  are seen, and it is rebuilt when chunks are forgotten) and the newest cloud's. A kept
+  point that a later depth image saw through (every pixel round its projection returned
+  well beyond it, :func:`seen_through`) is forgotten: it was depth noise in front of a
+  surface, and kept for ever it would fatten the obstacle (as the clearing of the
+  occupancy maps of FASTER and EGO-Planner does, on points instead of voxels).
 - **Free**: each depth image is kept (as a :class:`DepthView`, with the estimated camera
   pose it was taken from) while the camera is within ``keep_radius_m`` of it, a new one
   once the camera moved ``view_min_motion_m`` or turned ``view_min_turn_rad``, at most
@@ -130,6 +134,53 @@ def observed_point(
         if free:
             return True
     return False
+
+
+@njit(cache=True)
+def seen_through(
+    points: np.ndarray,
+    depth: np.ndarray,
+    R: np.ndarray,
+    origin: np.ndarray,
+    focal_px: float,
+    max_range_m: float,
+    margin_m: float,
+    noise_k_per_m: float,
+) -> np.ndarray:
+    """Which kept points ((n, 3) m, W) one depth image saw through, (n,) bool.
+
+    A point is seen through when it projects at least one pixel inside the image, within
+    range, and every pixel of the 3 x 3 window around its projection returned farther
+    than its z-depth plus ``margin_m + 3 noise_k_per_m z^2`` (m: the voxel, the pixel's
+    footprint and three standard deviations of the depth noise), or nothing: the ray
+    passed where the point was, so what was kept there was noise (or has moved). A
+    point on a surface the view holds is never seen through: some ray of its window
+    meets that surface at or before it.
+    """
+    height, width = depth.shape
+    out = np.zeros(points.shape[0], dtype=np.bool_)
+    for r in range(points.shape[0]):
+        dx = points[r, 0] - origin[0]
+        dy = points[r, 1] - origin[1]
+        dz = points[r, 2] - origin[2]
+        cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+        cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+        limit = z + margin_m + 3.0 * noise_k_per_m * z * z
+        if z <= 0.1 or limit >= max_range_m:
+            continue
+        j = math.floor(focal_px * cx / z + 0.5 * width)
+        i = math.floor(focal_px * cy / z + 0.5 * height)
+        if j < 1 or j > width - 2 or i < 1 or i > height - 2:
+            continue
+        through = True
+        for ii in range(i - 1, i + 2):
+            for jj in range(j - 1, j + 2):
+                d = depth[ii, jj]
+                if d == d and d <= limit:
+                    through = False
+        out[r] = through
+    return out
 
 
 _RING_OUTER = 12
@@ -384,6 +435,10 @@ class PlannerMap:
         view_min_motion_m: a new view is kept once the camera moved this far since the
             last kept one, m (assumed 0.25) ...
         view_min_turn_rad: ... or turned this much, rad (assumed 0.1).
+        clear_margin_m: forget kept points a later view saw through by this margin
+            plus three standard deviations of the depth noise (:func:`seen_through`),
+            m; None: never (checked each time a chunk is sealed, with that cloud's view).
+        clear_noise_k_per_m: the depth noise's ``k`` (std ``k z^2``), 1/m.
     """
 
     def __init__(
@@ -395,6 +450,8 @@ class PlannerMap:
         max_views: int = 64,
         view_min_motion_m: float = 0.25,
         view_min_turn_rad: float = 0.1,
+        clear_margin_m: float | None = None,
+        clear_noise_k_per_m: float = 0.0,
     ) -> None:
         if voxel_m <= 0.0 or keep_radius_m <= 0.0 or max_views < 1:
             raise ValueError("voxel_m > 0, keep_radius_m > 0 and max_views >= 1 are required")
@@ -404,6 +461,10 @@ class PlannerMap:
         self.max_views = int(max_views)
         self.view_min_motion_m = float(view_min_motion_m)
         self.view_min_turn_rad = float(view_min_turn_rad)
+        self.clear_margin_m = None if clear_margin_m is None else float(clear_margin_m)
+        self.clear_noise_k_per_m = float(clear_noise_k_per_m)
+        self.n_cleared = 0
+        """Kept points forgotten because a later view saw through them."""
         self.clearing: tuple[float, float, float] | None = None
         """``(x, y, radius)`` m, W: free space around the take-off point, known without a
         view (the vehicle is placed in a clearing; the planner sets it)."""
@@ -468,7 +529,8 @@ class PlannerMap:
             self._fresh.append(new_pts)
             self._fresh_keys.append(new_keys)
             self._kept_cloud = None
-        if stamp_s - self._last_chunk_s >= self.chunk_period_s:
+        sealed = stamp_s - self._last_chunk_s >= self.chunk_period_s
+        if sealed:
             self._seal_chunk(stamp_s)
         if origin_m is not None and yaw_rad is not None:
             self._poses.append((np.asarray(origin_m, dtype=float).copy(), float(yaw_rad)))
@@ -476,6 +538,8 @@ class PlannerMap:
             self._frustum = None
         if view is not None:
             self._add_view(view, yaw_rad)
+            if sealed and self.clear_margin_m is not None:
+                self._clear_seen_through(view)
         if origin_m is not None:
             self._origin = np.asarray(origin_m, dtype=float)
 
@@ -535,6 +599,39 @@ class PlannerMap:
         self._org[slot] = origin
         self._newest_view = slot
         self._n_views = min(max(self._n_views, slot + 1), self.max_views)
+
+    def _clear_seen_through(self, view: DepthView) -> None:
+        """Forget the sealed chunks' points that ``view`` saw through (:func:`seen_through`).
+
+        Each point is kept one per voxel from the first cloud that saw it, with that
+        cloud's depth noise; points a later ray passed through were noise (in front of a
+        surface, up to three standard deviations: 5 cm at 6 m) and would fatten the
+        obstacle for ever. Only obstacles are forgotten, so every plan certified stays
+        certified.
+        """
+        origin = np.asarray(view.origin_m, dtype=float)
+        r = float(view.max_range_m)
+        changed = False
+        for n, (pts, keys, lo, hi) in enumerate(self._chunks):
+            gx = max(lo[0] - origin[0], origin[0] - hi[0], 0.0)
+            gy = max(lo[1] - origin[1], origin[1] - hi[1], 0.0)
+            if gx * gx + gy * gy > r * r:
+                continue
+            gone = seen_through(
+                pts, view.depth, view.R_world_optical, origin, view.focal_px, r,
+                self.clear_margin_m, self.clear_noise_k_per_m,
+            )  # fmt: skip
+            if not gone.any():
+                continue
+            self._grid.remove(pts[gone])
+            self._voxels.remove(keys[gone])
+            stay = ~gone
+            self._chunks[n] = (pts[stay], keys[stay], lo, hi)  # the box still bounds them
+            self.n_cleared += int(gone.sum())
+            changed = True
+        if changed:
+            self._chunks = [c for c in self._chunks if len(c[0])]
+            self._kept_cloud = None
 
     def _forget_far(self, origin: np.ndarray) -> list:
         """Drop the chunks whose box is farther than the keep radius; returns them."""

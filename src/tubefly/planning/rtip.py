@@ -108,7 +108,11 @@ Deviations from RTIP.md, and why
   (:mod:`tubefly.planning.primitives`).
 - Memory: the persistent map keeps every point seen within ``map_keep_radius_m``
   (RTIP.md: the last four clouds, stored at most once a second; a vehicle that turned
-  away forgot the poles beside it).
+  away forgot the poles beside it), and forgets a kept point once a later depth image
+  saw through it (``map_clear``: it was depth noise, which fattened poles by up to
+  0.2 m where a vehicle lingered and closed the gaps it was looking for).
+- Stops (backups and emergency stops) jerk at 14 m/s^3 (``j_stop_mps3``; RTIP.md gives
+  none for stops): at 20 m/s^3 they shook CASC out of its tube (see :class:`PlannerConfig`).
 - Stuck at rest on a stop (every candidate blocked), the vehicle turns in place at the
   yaw-rate limit to bring new directions into view; R-TIP would wait. While it turns, a
   candidate is taken only if it is certified for ``escape_min_m`` (3 m, or to the
@@ -281,6 +285,8 @@ class RtipPlanner:
                 voxel_m=config.map_voxel_m,
                 keep_radius_m=config.map_keep_radius_m,
                 max_views=config.map_max_views,
+                clear_margin_m=config.map_clear_margin_m if config.map_clear else None,
+                clear_noise_k_per_m=config.map_clear_noise_k_per_m,
             )
             if config.takeoff_clear_m > 0.0:
                 self.memory.clearing = (float(start[0]), float(start[1]), config.takeoff_clear_m)
