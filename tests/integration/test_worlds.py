@@ -65,3 +65,19 @@ def test_world2_count_law_is_tight_in_the_dense_section_and_loose_in_the_open() 
     s = fly(load_scenario("world2")).summary
     dense, open_, sparse = (s[f"phi_mean_{n}_mps"] for n in ("dense", "open", "sparse"))
     assert dense < sparse < open_, (dense, open_, sparse)
+
+
+def test_the_safety_sweeps_former_collision_holds_its_tube_with_softer_stops() -> None:
+    """Thicket, seed 2, steps wind: with stops at 20 m/s^3 the turn of the reference
+    acceleration after a low-speed backup saturated the mixer, CASC left its tube and
+    hit a pole at 11.3 s (the safety sweep's only CASC collision, at ``dc1f453``); with
+    the default stop jerk (14 m/s^3) the same flight stays inside its tube."""
+    base = {"disturbance": {"kind": "steps"}, "seed": 2}
+    soft = fly(load_scenario("thicket", **base)).summary
+    assert soft["status"] != "COLLISION" and soft["min_clearance_m"] > 0.2
+    assert soft["tube_ratio_max"] <= 1.0
+    # the control: the stop jerk is what made the difference (should another change make
+    # this flight hold too, the control no longer shows the cause: drop it then)
+    hard = fly(load_scenario("thicket", **base, planner={"j_stop_mps3": 20.0})).summary
+    assert hard["status"] == "COLLISION" and hard["failure_cause"] == "tube_violation"
+    assert hard["tube_ratio_max"] > 1.0
