@@ -21,6 +21,11 @@ def wall_world(x_wall: float) -> World:
     poles = np.column_stack(
         [np.full(len(ys), x_wall), ys, np.full(len(ys), 0.15), np.full(len(ys), 5.0)]
     )
+    return pole_world(poles)
+
+
+def pole_world(poles: np.ndarray) -> World:
+    """The poles ((n, 4) rows x, y, radius, height, m) in a box round the origin."""
     return World(
         poles=poles,
         bounds_min=np.array([-10.0, -10.0, 0.0]),
@@ -185,13 +190,7 @@ def test_a_surface_is_never_seen_through_from_any_pose() -> None:
     rng = np.random.default_rng(3)
     xy = rng.uniform([2.0, -4.0], [9.0, 4.0], size=(25, 2))
     poles = np.column_stack([xy, rng.uniform(0.05, 0.4, 25), np.full(25, 5.0)])
-    world = World(
-        poles=poles,
-        bounds_min=np.array([-10.0, -10.0, 0.0]),
-        bounds_max=np.array([60.0, 10.0, 5.0]),
-        start=np.zeros(3),
-        goal=np.array([15.0, 0.0, 1.5]),
-    )
+    world = pole_world(poles)
     cam = DepthCamera()
     m = PlannerMap(chunk_period_s=0.0, clear_margin_m=0.1, clear_noise_k_per_m=1.5e-3)
     kept = []

@@ -82,6 +82,19 @@ class DepthView:
 
 
 @njit(cache=True)
+def _to_optical(
+    x: float, y: float, z: float, R: np.ndarray, origin: np.ndarray
+) -> tuple[float, float, float]:
+    """World point (m) -> optical frame (x right, y down, z forward), m, of one view."""
+    dx = x - origin[0]
+    dy = y - origin[1]
+    dz = z - origin[2]
+    cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
+    cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
+    return cx, cy, R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+
+
+@njit(cache=True)
 def observed_point(
     qx: float,
     qy: float,
@@ -104,13 +117,7 @@ def observed_point(
     height, width = depths.shape[1], depths.shape[2]
     for step in range(n_views):
         v = (newest - step) % n_views
-        dx = qx - origins[v, 0]
-        dy = qy - origins[v, 1]
-        dz = qz - origins[v, 2]
-        R = rotations[v]
-        cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-        cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+        cx, cy, z = _to_optical(qx, qy, qz, rotations[v], origins[v])
         if z <= 1e-3 or z + margin > max_range_m:
             continue
         u = focal_px * cx / z + 0.5 * width
@@ -160,12 +167,7 @@ def seen_through(
     height, width = depth.shape
     out = np.zeros(points.shape[0], dtype=np.bool_)
     for r in range(points.shape[0]):
-        dx = points[r, 0] - origin[0]
-        dy = points[r, 1] - origin[1]
-        dz = points[r, 2] - origin[2]
-        cx = R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz
-        cy = R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz
-        z = R[0, 2] * dx + R[1, 2] * dy + R[2, 2] * dz
+        cx, cy, z = _to_optical(points[r, 0], points[r, 1], points[r, 2], R, origin)
         limit = z + margin_m + 3.0 * noise_k_per_m * z * z
         if z <= 0.1 or limit >= max_range_m:
             continue
@@ -605,7 +607,7 @@ class PlannerMap:
 
         Each point is kept one per voxel from the first cloud that saw it, with that
         cloud's depth noise; points a later ray passed through were noise (in front of a
-        surface, up to three standard deviations: 5 cm at 6 m) and would fatten the
+        surface, by up to three standard deviations: 16 cm at 6 m) and would fatten the
         obstacle for ever. Only obstacles are forgotten, so every plan certified stays
         certified.
         """
