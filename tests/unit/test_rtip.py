@@ -674,3 +674,32 @@ def test_stuck_in_a_dead_end_it_turns_round_and_flies_out_without_short_hops(gui
     top = np.linalg.norm(fl.velocity[back], axis=1).max()
     # the away speed (per-axis velocity changes between directions overshoot it a little)
     assert top <= 1.1 * cfg.away_speed_mps if not guide else top > 0.8 * cfg.v_max_mps
+
+
+def test_where_the_backup_took_over_the_guide_sees_an_obstacle_for_a_while() -> None:
+    """Fast into a dead end: when the committed backup takes over, the spot 1 m along
+    the guide's direction (here already pointing back out: the guide saw the wall)
+    becomes an obstacle point for the guide (not for the certification), and is
+    dropped after guide_block_s."""
+    wall_x = 12.0
+    poles = dead_end(wall_x, wall_half_width_m=6.0)
+    pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
+    fl = fly_synthetic(pl, poles, duration_s=6.0, buffer_m=BUFFER, control_hz=120)
+    first = next(r.t_s for r in fl.reports if r.status == PlannerStatus.BACKUP_STOP)
+    assert pl.counters.backup_stops >= 1 and pl._blocked_spots
+    expiry, spot = pl._blocked_spots[0]
+    assert expiry == pytest.approx(first + CFG.guide_block_s)
+    k = int(np.searchsorted(fl.t, first))
+    ahead = np.hypot(*(spot[:2] - fl.position[k, :2]))
+    assert ahead == pytest.approx(CFG.guide_block_ahead_m, abs=0.2)
+    # certification never sees it: the map's points are the camera's only
+    assert not np.any(np.all(np.isclose(pl.memory.points()[:, :2], spot[:2]), axis=1))
+    # expired spots leave the guide's points at its next update
+    cfg = CFG.model_copy(update={"guide_block_s": 0.5})
+    pl = RtipPlanner(cfg, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
+    fly_synthetic(pl, poles, duration_s=8.0, buffer_m=BUFFER, control_hz=120)
+    assert all(t_end > pl._now - cfg.guide_period_s - 0.5 for t_end, _ in pl._blocked_spots)
+    # while the Phi law can still thin the layer, a thinner tube may pass: nothing blocked
+    pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
+    fly_synthetic(pl, poles, duration_s=6.0, buffer_m=BUFFER, control_hz=120, layer_can_thin=True)
+    assert pl.counters.backup_stops >= 1 and not pl._blocked_spots

@@ -139,6 +139,17 @@ def test_fixed_law_is_constant() -> None:
     assert law.phi_dot == 0.0 and law.rate(0.1) == 0.0
 
 
+@pytest.mark.parametrize("kind", ["fixed", "count", "clear_path"])
+def test_no_law_goes_below_its_thinnest(kind: str) -> None:
+    """``thinnest`` (what the planner compares the layer with before blocking the
+    guide's way) is the least Phi each law gives, squeezed on every cloud."""
+    c = PhiLawConfig(kind=PhiLawKind(kind), phi_fixed=0.8, initial=1.5)
+    law = make_phi_law(c)
+    phi = [law.update(k * DT, 12, False, squeeze=True) for k in range(400)]
+    assert law.thinnest == (0.8 if kind == "fixed" else c.phi_min)
+    assert min(phi) == pytest.approx(law.thinnest)
+
+
 @pytest.mark.parametrize(
     ("kind", "cls"),
     [("fixed", FixedPhiLaw), ("count", CountPhiLaw), ("clear_path", ClearPathPhiLaw)],

@@ -166,6 +166,7 @@ def fly_synthetic(
     control_hz: float = 0.0,
     t0_s: float = 0.0,
     force_replan: bool = False,
+    layer_can_thin: bool = False,
 ) -> SyntheticFlight:
     """Feed the planner clouds seen from its own reference pose (perfect tracking).
 
@@ -173,7 +174,8 @@ def fly_synthetic(
     reference position along the reference yaw; the estimate is the reference. With
     ``control_hz`` > 0 the reference is also sampled at that rate between frames, as a
     controller would (``control_hz`` a multiple of ``camera_hz``). Stops at
-    ``duration_s`` (s) or when the goal is reached. For tests and benchmarks.
+    ``duration_s`` (s) or when the goal is reached. ``layer_can_thin`` is passed to every
+    cycle (:meth:`~tubefly.planning.rtip.RtipPlanner.on_cloud`). For tests and benchmarks.
     """
     reports = []
     ts: list[float] = []
@@ -185,7 +187,13 @@ def fly_synthetic(
         ref = planner.reference(t)
         cloud, view = synthetic_view(ref.position, ref.yaw, poles_xyr, stamp_s=t)
         rep = planner.on_cloud(
-            t, cloud, _est_from_reference(ref), buffer_m, view=view, force_replan=force_replan
+            t,
+            cloud,
+            _est_from_reference(ref),
+            buffer_m,
+            view=view,
+            force_replan=force_replan,
+            layer_can_thin=layer_can_thin,
         )
         reports.append(rep)
         for i in range(sub):

@@ -117,6 +117,20 @@ class PlannerConfig(StrictModel):
         guide_cell_m: the guide grid's cell, m (assumed 0.25).
         guide_lookahead_m: the guide point's path length ahead, m (assumed 4).
         guide_period_s: the cost-to-go is recomputed at most this often, s (0.25).
+        guide_block_s: when the committed backup takes over (no candidate could be
+            committed to), the spot ``guide_block_ahead_m`` ahead along the guide's
+            direction counts as an obstacle point for the guide, for this long, s
+            (assumed 20; 0: never). Not in RTIP.md: the guide takes unknown space as
+            free, so where the local planner cannot certify its way (a gap narrower
+            than the buffer, space no view has seen free) it kept pointing there, and
+            vehicles stopped at the same spot again and again, or flew away from the
+            goal with the guide silent. Only the guide sees the spot; certification is
+            unchanged. Not while the Phi law can still thin the layer (``on_cloud``'s
+            ``layer_can_thin``): the squeeze then gives a smaller buffer, with which the
+            same gap may be certified. Measured on thicket seeds 1000-1049, both winds:
+            95 goals of 100 against 86 without.
+        guide_block_ahead_m: ... the spot's distance ahead of the stop's start, m
+            (assumed 1).
         escape_min_m: stuck at rest on a stop, a candidate is taken only if it is
             certified for at least this length (or to the goal), m, decreasing linearly
             to 0 as the scan in place turns a full circle (assumed 3; not in RTIP.md: at
@@ -229,6 +243,8 @@ class PlannerConfig(StrictModel):
     guide_cell_m: float = Field(0.25, gt=0.0, allow_inf_nan=False)
     guide_lookahead_m: float = Field(4.0, gt=0.0, allow_inf_nan=False)
     guide_period_s: float = Field(0.25, ge=0.0, allow_inf_nan=False)
+    guide_block_s: float = Field(20.0, ge=0.0, allow_inf_nan=False)
+    guide_block_ahead_m: float = Field(1.0, ge=0.0, allow_inf_nan=False)
     yaw_rate_max_radps: float = Field(1.0, gt=0.0, allow_inf_nan=False)
     yaw_gain_per_s: float = Field(2.0, gt=0.0, allow_inf_nan=False)
     yaw_min_speed_mps: float = Field(0.5, ge=0.0, allow_inf_nan=False)

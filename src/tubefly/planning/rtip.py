@@ -132,6 +132,12 @@ Deviations from RTIP.md, and why
   guide their local planners with a global search the same way; certification is
   unchanged (the grid only chooses where to look first). ``guide = False`` flies
   RTIP.md's costs.
+- Where the committed backup took over, the guide counts the spot ``guide_block_ahead_m``
+  ahead along its direction as an obstacle for ``guide_block_s`` (20 s): taking unknown
+  space as free, it kept pointing into gaps the local planner could not certify, and
+  vehicles stopped there again and again (the safety sweep's thicket timeouts spent
+  a third of their time flying away from the goal). Not while the Phi law can still
+  thin the layer: a thinner tube may be certified through the same gap.
 - Candidates pointing away from the goal (from the guide direction) fly slower
   (:func:`direction_speeds`: from 60 degrees off it, down to ``away_speed_mps`` =
   1.5 m/s from 90 degrees): at
@@ -278,6 +284,7 @@ class RtipPlanner:
     ) -> None:
         self.config = config
         self.goal = np.asarray(goal, dtype=float).reshape(3).copy()
+        self._blocked_spots: list[tuple[float, np.ndarray]] = []
         start = np.asarray(start_position, dtype=float).reshape(3).copy()
         self.memory: CloudMemory | PlannerMap
         if config.map is MapKind.PERSISTENT:
@@ -506,6 +513,7 @@ class RtipPlanner:
         view: DepthView | None = None,
         force_replan: bool = False,
         floor_buffer_m: float = 0.0,
+        layer_can_thin: bool = False,
     ) -> PlanReport:
         """One planning cycle on a new cloud.
 
@@ -521,6 +529,9 @@ class RtipPlanner:
             floor_buffer_m: how far above the ground planned positions must stay, m (the
                 vehicle's radius plus the controller's vertical bound): the fence's floor
                 is at least this (:meth:`fence_for`).
+            layer_can_thin: the Phi law can still give a thinner boundary layer (and
+                with it a smaller buffer): a backup that takes over then does not block
+                the guide's way (a thinner tube may pass where this one could not).
         """
         wall0 = time.perf_counter()
         self._now = float(t_s)
@@ -542,6 +553,13 @@ class RtipPlanner:
         if self.status is PlannerStatus.CRUISE and t_s >= self._branch_s:
             self.status = PlannerStatus.BACKUP_STOP  # the committed backup took over
             self._counts["backup_stops"] += 1
+            if self._toward is not None and self.config.guide_block_s > 0.0 and not layer_can_thin:
+                here = self.reference_state(t_s)[0]
+                ahead = np.array([self._toward[0], self._toward[1], 0.0])
+                n_a = float(np.linalg.norm(ahead))
+                if n_a > 1e-9:
+                    spot = here + ahead / n_a * self.config.guide_block_ahead_m
+                    self._blocked_spots.append((t_s + self.config.guide_block_s, spot))
         if self.status is PlannerStatus.GOAL_STOP and t_s >= self.primitive.end_s:
             if self.goal_reached(state[0]):
                 self.status = PlannerStatus.GOAL_REACHED
@@ -672,6 +690,11 @@ class RtipPlanner:
             if self._guide.due(t_s):
                 pts = self.memory.points()
                 pts = pts[(pts[:, 2] >= cfg.z_min_m) & (pts[:, 2] <= cfg.z_max_m + buffer_m)]
+                self._blocked_spots = [b for b in self._blocked_spots if b[0] > t_s]
+                if self._blocked_spots:
+                    spots = np.array([b[1] for b in self._blocked_spots])
+                    spots[:, 2] = 0.5 * (cfg.z_min_m + cfg.z_max_m)
+                    pts = np.vstack([pts, spots])
             guided = self._guide.direction(t_s, p, pts, buffer_m)
             if guided is not None:
                 g = guided

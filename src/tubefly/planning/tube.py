@@ -197,6 +197,11 @@ class FixedPhiLaw(_RampedPhi):
         """Phi (m/s) at ``t_s``; the inputs are ignored (and so is ``initial``)."""
         return self._commit(t_s, self.config.phi_fixed, 1.0)
 
+    @property
+    def thinnest(self) -> float:
+        """The thinnest Phi this law gives, m/s (``phi_fixed``)."""
+        return self.config.phi_fixed
+
 
 def phi_of_count(n_obstacles: int, config: PhiLawConfig) -> float:
     """The count law's target, Fig. 3b: Phi as a decreasing function of N, m/s.
@@ -232,6 +237,11 @@ class CountPhiLaw(_RampedPhi):
         target = c.phi_min if squeeze else phi_of_count(n_obstacles, c)
         return self._commit(t_s, target, c.phi_rate_max)
 
+    @property
+    def thinnest(self) -> float:
+        """The thinnest Phi this law gives, m/s (``phi_min``)."""
+        return self.config.phi_min
+
 
 class ClearPathPhiLaw(_RampedPhi):
     """The authors' clear-path law (RTIP.md, "Coupling with the controller").
@@ -266,6 +276,11 @@ class ClearPathPhiLaw(_RampedPhi):
         step = c.p_dot if self.clear_count > c.clear_clouds else -c.p_dot
         self.target = min(max(self.target + step, c.phi_min), c.phi_max)
         return self._commit(t_s, self.target, c.p_dot / c.cloud_period_s)
+
+    @property
+    def thinnest(self) -> float:
+        """The thinnest Phi this law gives, m/s (``phi_min``)."""
+        return self.config.phi_min
 
 
 PhiLaw = FixedPhiLaw | CountPhiLaw | ClearPathPhiLaw

@@ -319,7 +319,13 @@ class Perception:
         if bound is not None and self.buffer_mode is BufferMode.TUBE:
             floor = self.radius_m + float(np.atleast_1d(bound)[-1])
         self.last_report = self.planner.on_cloud(
-            t, points, est, self.buffer_m, view=view, floor_buffer_m=floor
+            t,
+            points,
+            est,
+            self.buffer_m,
+            view=view,
+            floor_buffer_m=floor,
+            layer_can_thin=bound is not None and self.phi_applied > self.phi_law.thinnest + 1e-9,
         )
         self.latencies_ms.append(self.last_report.latency_ms)
         if self.record_every > 0 and self._frames % self.record_every == 0:
