@@ -154,3 +154,26 @@ print(len(kernel.fly_ticks.signatures), len(stack_step.signatures), len(rk4_step
     assert loops == 1
     assert controller_steps <= 1
     assert plant_steps <= 1
+
+
+@pytest.mark.parametrize("law", ["count", "fixed"])
+def test_the_planner_hears_whether_the_layer_can_still_thin(law: str) -> None:
+    """Each cycle tells the planner whether the Phi law is above its thinnest layer (the
+    guide then blocks nothing where a backup took over): under the count law true in
+    the open and false once squeezed to phi_min; under a fixed Phi never."""
+    flight = Flight(load_scenario("world2", timeout_s=4.0, phi_law={"kind": law}))
+    perception, planner = flight.perception, flight.planner
+    assert perception is not None
+    heard: list[tuple[bool, float]] = []
+    on_cloud = planner.on_cloud
+
+    def spy(*args, **kwargs):
+        heard.append((kwargs["layer_can_thin"], perception.phi_applied))
+        return on_cloud(*args, **kwargs)
+
+    planner.on_cloud = spy
+    flight.run()
+    thinnest = perception.phi_law.thinnest
+    assert len(heard) > 100
+    assert all(can == (phi > thinnest + 1e-9) for can, phi in heard)
+    assert any(can for can, _ in heard) == (law == "count")
