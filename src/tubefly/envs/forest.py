@@ -199,8 +199,12 @@ class AgentPlanner:
         *,
         view: DepthView | None = None,
         floor_buffer_m: float = 0.0,
+        layer_can_thin: bool = False,
     ) -> PlanReport:
-        """Keep the frame for the observation; report a cycle that certified nothing."""
+        """Keep the frame for the observation; report a cycle that certified nothing.
+
+        ``layer_can_thin`` is not the agent's concern.
+        """
         self._clouds += 1
         self.frames.append(
             Frame(float(t_s), points_world, est, float(buffer_m), view, float(floor_buffer_m))

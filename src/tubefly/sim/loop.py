@@ -377,10 +377,12 @@ class Planner(Protocol):
         *,
         view: DepthView | None = None,
         floor_buffer_m: float = 0.0,
+        layer_can_thin: bool = False,
     ) -> PlanReport:
         """One cycle on a depth frame's cloud ((n, 3) m, W) with the buffer (m).
 
         ``floor_buffer_m``: how far above the ground planned positions must stay, m.
+        ``layer_can_thin``: the Phi law can still give a thinner layer.
         """
 
     def plan_clear(self, t_s: float, buffer_m: float) -> bool:
