@@ -17,6 +17,7 @@ from tubefly.errors import ConfigError
 from tubefly.planning.candidates import (
     direction_costs,
     direction_speeds,
+    goal_candidate,
     goal_in_view,
     sample_directions,
 )
@@ -145,6 +146,31 @@ def test_directions_span_the_field_of_view_around_the_heading(yaw: float) -> Non
     assert np.abs(el).max() == pytest.approx(math.radians(0.5 * VFOV_64X48_DEG))
     assert all(goal_in_view(x, yaw, CFG) for x in d)
     assert not goal_in_view(np.array([math.cos(yaw + 0.6), math.sin(yaw + 0.6), 0.0]), yaw, CFG)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 2.0])
+def test_a_goal_below_the_view_gets_its_azimuth_at_the_views_lower_edge(yaw: float) -> None:
+    """A goal 1 m ahead and 0.5 m below (27 degrees down, the view spans +-23) is a
+    candidate at the goal's azimuth and the lowest elevation in view; one in view is
+    itself; one off to the side (azimuth out of view) is none."""
+    half = math.radians(0.5 * VFOV_64X48_DEG)
+    ahead = np.array([math.cos(yaw + 0.2), math.sin(yaw + 0.2), 0.0])
+    inside = ahead + np.array([0.0, 0.0, -0.3])
+    inside /= np.linalg.norm(inside)
+    np.testing.assert_array_equal(goal_candidate(inside, yaw, CFG), inside)
+    below = ahead + np.array([0.0, 0.0, -0.5])
+    below /= np.linalg.norm(below)
+    assert not goal_in_view(below, yaw, CFG)
+    d = goal_candidate(below, yaw, CFG)
+    assert d is not None and np.linalg.norm(d) == pytest.approx(1.0)
+    assert math.asin(d[2]) == pytest.approx(-half)
+    assert math.atan2(d[1], d[0]) == pytest.approx(math.atan2(ahead[1], ahead[0]))
+    above = ahead + np.array([0.0, 0.0, 0.9])
+    assert math.asin(goal_candidate(above / np.linalg.norm(above), yaw, CFG)[2]) == (
+        pytest.approx(half)
+    )
+    side = np.array([math.cos(yaw + 0.6), math.sin(yaw + 0.6), -0.5])
+    assert goal_candidate(side / np.linalg.norm(side), yaw, CFG) is None
 
 
 def test_cost_is_zero_toward_the_goal_and_penalises_vertical_by_w() -> None:

@@ -83,6 +83,33 @@ def goal_in_view(goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig) ->
     )
 
 
+def goal_candidate(
+    goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig
+) -> np.ndarray | None:
+    """The goal's candidate direction (unit, W) when its azimuth is in view, else None.
+
+    :func:`goal_in_view`'s direction, with its elevation clamped to +-vfov/2 (not in
+    RTIP.md, which adds the goal direction only when it lies inside the field of view):
+    the camera cannot pitch to it, so a goal close below or above the vehicle, in front
+    of it, was never in view, and turning in place toward it (at rest near the goal)
+    changed nothing: the safety sweep had vehicles at rest 1.2 m from the goal, 0.5 m
+    above it, until the timeout.
+    """
+    az = wrap_angle(math.atan2(goal_dir[1], goal_dir[0]) - yaw_rad)
+    if abs(az) > 0.5 * math.radians(config.hfov_deg) + 1e-9:
+        return None
+    horizontal = math.hypot(goal_dir[0], goal_dir[1])
+    el = math.atan2(goal_dir[2], horizontal)
+    half = 0.5 * math.radians(config.vfov_deg)
+    if abs(el) <= half + 1e-9:
+        return np.asarray(goal_dir, dtype=float)
+    el = math.copysign(half, el)
+    heading = math.atan2(goal_dir[1], goal_dir[0]) if horizontal > 0.0 else yaw_rad
+    return np.array(
+        [math.cos(el) * math.cos(heading), math.cos(el) * math.sin(heading), math.sin(el)]
+    )
+
+
 def direction_costs(
     dirs: np.ndarray,
     goal_dir: np.ndarray,

@@ -28,7 +28,8 @@ One planning cycle (:meth:`RtipPlanner.on_cloud`, once per depth frame):
 3. **goal capture**: stop along the path when the stopping distance reaches the goal
    distance; near the goal with the goal out of view, stop and turn toward it.
 4. **sample directions** over the field of view (:func:`sample_directions`), and the
-   goal direction (the guide's, below) when it is inside it (:func:`goal_in_view`).
+   goal direction (the guide's, below) when its azimuth is inside it, its elevation
+   clamped to the view (:func:`goal_candidate`; RTIP.md: when it is inside it).
 5. **cost** them against the goal (:func:`direction_costs`), the guide's direction.
 6. **primitive** of each (:func:`build_candidates`), slower near the goal
    (:func:`approach_speed`).
@@ -138,6 +139,10 @@ Deviations from RTIP.md, and why
   vehicles stopped there again and again (the safety sweep's thicket timeouts spent
   a third of their time flying away from the goal). Not while the Phi law can still
   thin the layer: a thinner tube may be certified through the same gap.
+- The goal's direction is a candidate when its azimuth is in view, its elevation
+  clamped to the view's (:func:`~tubefly.planning.candidates.goal_candidate`; RTIP.md:
+  when it lies in the view): a goal close below or above was never in view, turning in
+  place changed nothing, and vehicles waited 1.2 m from it until the timeout.
 - Candidates pointing away from the goal (from the guide direction) fly slower
   (:func:`direction_speeds`: from 60 degrees off it, down to ``away_speed_mps`` =
   1.5 m/s from 90 degrees): at
@@ -185,7 +190,7 @@ from tubefly.planning.candidates import (
     build_candidates,
     direction_costs,
     direction_speeds,
-    goal_in_view,
+    goal_candidate,
     sample_directions,
     segment_positions,
     subset_segments,
@@ -701,9 +706,10 @@ class RtipPlanner:
         self._toward = g
         yaw_cam = float(yaw_of(np.asarray(est.quat, dtype=float)))
         dirs = sample_directions(yaw_cam, cfg)
-        with_goal = goal_in_view(g, yaw_cam, cfg)
-        if with_goal:
-            dirs = np.vstack([g[None, :], dirs])
+        goal_dir = goal_candidate(g, yaw_cam, cfg)
+        with_goal = goal_dir is not None
+        if goal_dir is not None:
+            dirs = np.vstack([goal_dir[None, :], dirs])
         current = self.primitive
         if isinstance(current, Primitive) and current.kind == "cruise":
             # the current direction too (not in RTIP.md): from a state on its profile the
