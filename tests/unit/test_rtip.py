@@ -18,7 +18,6 @@ from tubefly.planning.candidates import (
     direction_costs,
     direction_speeds,
     goal_candidate,
-    goal_in_view,
     sample_directions,
 )
 from tubefly.planning.check import check_primitives
@@ -144,8 +143,10 @@ def test_directions_span_the_field_of_view_around_the_heading(yaw: float) -> Non
     el = np.arcsin(d[:, 2])
     np.testing.assert_allclose(sorted(set(np.round(az, 9))), np.radians([-30, -15, 0, 15, 30]))
     assert np.abs(el).max() == pytest.approx(math.radians(0.5 * VFOV_64X48_DEG))
-    assert all(goal_in_view(x, yaw, CFG) for x in d)
-    assert not goal_in_view(np.array([math.cos(yaw + 0.6), math.sin(yaw + 0.6), 0.0]), yaw, CFG)
+    # every sampled direction is in view: the goal there is its own candidate, unchanged
+    assert all(np.array_equal(goal_candidate(x, yaw, CFG), x) for x in d)
+    side = np.array([math.cos(yaw + 0.6), math.sin(yaw + 0.6), 0.0])
+    assert goal_candidate(side, yaw, CFG) is None
 
 
 @pytest.mark.parametrize("yaw", [0.0, 2.0])
@@ -160,7 +161,7 @@ def test_a_goal_below_the_view_gets_its_azimuth_at_the_views_lower_edge(yaw: flo
     np.testing.assert_array_equal(goal_candidate(inside, yaw, CFG), inside)
     below = ahead + np.array([0.0, 0.0, -0.5])
     below /= np.linalg.norm(below)
-    assert not goal_in_view(below, yaw, CFG)
+    assert math.asin(below[2]) < -half  # out of view
     d = goal_candidate(below, yaw, CFG)
     assert d is not None and np.linalg.norm(d) == pytest.approx(1.0)
     assert math.asin(d[2]) == pytest.approx(-half)

@@ -68,29 +68,16 @@ def _directions(
     return out
 
 
-def goal_in_view(goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig) -> bool:
-    """Whether the unit goal direction (W) lies inside the sampled field of view.
-
-    RTIP.md: "If the goal direction itself is inside the field of view it is added first,
-    at cost 0." Azimuth relative to ``yaw_rad`` within +-hfov/2, elevation within +-vfov/2.
-    """
-    az = wrap_angle(math.atan2(goal_dir[1], goal_dir[0]) - yaw_rad)
-    el = math.atan2(goal_dir[2], math.hypot(goal_dir[0], goal_dir[1]))
-    tol = 1e-9
-    return (
-        abs(az) <= 0.5 * math.radians(config.hfov_deg) + tol
-        and abs(el) <= 0.5 * math.radians(config.vfov_deg) + tol
-    )
-
-
 def goal_candidate(
     goal_dir: np.ndarray, yaw_rad: float, config: PlannerConfig
 ) -> np.ndarray | None:
     """The goal's candidate direction (unit, W) when its azimuth is in view, else None.
 
-    :func:`goal_in_view`'s direction, with its elevation clamped to +-vfov/2 (not in
-    RTIP.md, which adds the goal direction only when it lies inside the field of view):
-    the camera cannot pitch to it, so a goal close below or above the vehicle, in front
+    RTIP.md: "If the goal direction itself is inside the field of view it is added first,
+    at cost 0." Inside: azimuth relative to ``yaw_rad`` within +-hfov/2, elevation within
+    +-vfov/2; then the direction itself is returned. Not in RTIP.md: with the azimuth in
+    view and the elevation outside, the direction with its elevation clamped to +-vfov/2.
+    The camera cannot pitch to it, so a goal close below or above the vehicle, in front
     of it, was never in view, and turning in place toward it (at rest near the goal)
     changed nothing: the safety sweep had vehicles at rest 1.2 m from the goal, 0.5 m
     above it, until the timeout.

@@ -559,11 +559,10 @@ class RtipPlanner:
             self.status = PlannerStatus.BACKUP_STOP  # the committed backup took over
             self._counts["backup_stops"] += 1
             if self._toward is not None and self.config.guide_block_s > 0.0 and not layer_can_thin:
-                here = self.reference_state(t_s)[0]
                 ahead = np.array([self._toward[0], self._toward[1], 0.0])
                 n_a = float(np.linalg.norm(ahead))
                 if n_a > 1e-9:
-                    spot = here + ahead / n_a * self.config.guide_block_ahead_m
+                    spot = state[0] + ahead / n_a * self.config.guide_block_ahead_m
                     self._blocked_spots.append((t_s + self.config.guide_block_s, spot))
         if self.status is PlannerStatus.GOAL_STOP and t_s >= self.primitive.end_s:
             if self.goal_reached(state[0]):

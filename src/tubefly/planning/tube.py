@@ -141,6 +141,8 @@ class _RampedPhi:
     From ``(t_k, phi_k)`` at slope ``rate`` until ``t_stop``, constant after.
     """
 
+    config: PhiLawConfig
+
     def __init__(self, phi0: float) -> None:
         self._t = -math.inf
         self._phi = float(phi0)
@@ -164,6 +166,11 @@ class _RampedPhi:
     def phi(self) -> float:
         """Phi at the last update, m/s."""
         return self._phi
+
+    @property
+    def thinnest(self) -> float:
+        """The thinnest Phi this law gives, m/s (``phi_min``; the fixed law's own)."""
+        return self.config.phi_min
 
     @property
     def phi_dot(self) -> float:
@@ -237,11 +244,6 @@ class CountPhiLaw(_RampedPhi):
         target = c.phi_min if squeeze else phi_of_count(n_obstacles, c)
         return self._commit(t_s, target, c.phi_rate_max)
 
-    @property
-    def thinnest(self) -> float:
-        """The thinnest Phi this law gives, m/s (``phi_min``)."""
-        return self.config.phi_min
-
 
 class ClearPathPhiLaw(_RampedPhi):
     """The authors' clear-path law (RTIP.md, "Coupling with the controller").
@@ -276,11 +278,6 @@ class ClearPathPhiLaw(_RampedPhi):
         step = c.p_dot if self.clear_count > c.clear_clouds else -c.p_dot
         self.target = min(max(self.target + step, c.phi_min), c.phi_max)
         return self._commit(t_s, self.target, c.p_dot / c.cloud_period_s)
-
-    @property
-    def thinnest(self) -> float:
-        """The thinnest Phi this law gives, m/s (``phi_min``)."""
-        return self.config.phi_min
 
 
 PhiLaw = FixedPhiLaw | CountPhiLaw | ClearPathPhiLaw
