@@ -13,6 +13,7 @@ import sys
 import numpy as np
 import pytest
 
+from tubefly.sensing.obstacles import count_obstacles
 from tubefly.sim.loop import Flight, FlightAbortedError, FlightResult
 from tubefly.sim.mission import make_reference_source, mission_parameters, mission_table
 from tubefly.sim.scenario import load_scenario
@@ -177,3 +178,36 @@ def test_the_planner_hears_whether_the_layer_can_still_thin(law: str) -> None:
     assert len(heard) > 100
     assert all(can == (phi > thinnest + 1e-9) for can, phi in heard)
     assert any(can for can, _ in heard) == (law == "count")
+
+
+@pytest.mark.parametrize("source", ["map", "view"])
+def test_the_map_count_remembers_the_poles_beside_and_behind(source: str) -> None:
+    """The count law's N (obstacle_count.source): from the view alone it is the clusters
+    of the new cloud; from the map it adds the kept points within 6 m, so in world 2's
+    dense section it is at least the view's count on almost every frame and above it on
+    many (the poles the 60 degree view has turned from are still there)."""
+    scenario = load_scenario(
+        "world2", timeout_s=8.0, phi_law={"kind": "count"}, obstacle_count={"source": source}
+    )
+    flight = Flight(scenario)
+    perception, planner = flight.perception, flight.planner
+    assert perception is not None
+    heard: list[tuple[int, int]] = []
+    on_cloud = planner.on_cloud
+
+    def spy(t, points, *args, **kwargs):
+        if t >= 3.5:  # after the take-off, among the poles
+            view = count_obstacles(points, scenario.obstacle_count)
+            heard.append((perception.n_obstacles, view))
+        return on_cloud(t, points, *args, **kwargs)
+
+    planner.on_cloud = spy
+    flight.run()
+    n = np.array(heard)
+    assert len(n) > 200
+    if source == "view":
+        np.testing.assert_array_equal(n[:, 0], n[:, 1])
+    else:
+        assert np.mean(n[:, 0] >= n[:, 1]) >= 0.99
+        assert np.mean(n[:, 0] > n[:, 1]) >= 0.3
+        assert np.median(n[:, 0]) > np.median(n[:, 1])

@@ -200,3 +200,25 @@ def test_a_surface_is_never_seen_through_from_any_pose() -> None:
     assert m.n_cleared == 0
     every = np.concatenate(kept)
     np.testing.assert_array_less(m.distance(every, 1.0), m.voxel_m * math.sqrt(3.0))
+
+
+def test_points_near_are_exactly_the_kept_points_within_the_radius() -> None:
+    """Chunks skipped by their box lose no point: the same set as filtering them all."""
+    cam = DepthCamera()
+    rng = np.random.default_rng(3)
+    xy = np.column_stack([rng.uniform(1.0, 12.0, 60), rng.uniform(-8.0, 8.0, 60)])
+    poles = np.column_stack([xy, np.full(60, 0.15), np.full(60, 5.0)])
+    world = pole_world(poles)
+    m = PlannerMap(chunk_period_s=0.05)
+    for k in range(12):  # turning on the spot: chunks all round
+        yaw = 0.5 * k
+        q = np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
+        add_frame(m, cam, world, 0.1 * k, np.array([0.0, 0.0, 1.5]), q)
+    pts = m.points()
+    for centre, radius in (((0.0, 0.0), 3.0), ((4.0, 2.0), 2.5), ((30.0, 0.0), 4.0)):
+        c = np.array([centre[0], centre[1], 1.5])
+        inside = pts[np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) <= radius]
+        near = m.points_near(c, radius)
+        assert len(near) == len(inside)
+        np.testing.assert_array_equal(np.unique(near, axis=0), np.unique(inside, axis=0))
+    assert len(m.points_near(np.array([30.0, 0.0, 1.5]), 4.0)) == 0

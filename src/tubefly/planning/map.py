@@ -667,6 +667,24 @@ class PlannerMap:
         parts = [c[0] for c in self._chunks] + self._fresh
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
+    def points_near(self, position: np.ndarray, radius_m: float) -> np.ndarray:
+        """The kept points within ``radius_m`` (m) of ``position`` horizontally, (n, 3) m.
+
+        ``position`` (3,) m, W. The newest cloud is not included; chunks whose box lies
+        farther are skipped whole.
+        """
+        p = np.asarray(position, dtype=float)[:2]
+        r2 = float(radius_m) ** 2
+        parts = [
+            pts
+            for pts, _, lo, hi in self._chunks
+            if float(np.sum(np.maximum(np.maximum(lo[:2] - p, p - hi[:2]), 0.0) ** 2)) <= r2
+        ] + self._fresh
+        if not parts:
+            return np.zeros((0, 3))
+        pts = np.concatenate(parts)
+        return pts[(pts[:, 0] - p[0]) ** 2 + (pts[:, 1] - p[1]) ** 2 <= r2]
+
     @property
     def n_views(self) -> int:
         """Depth images kept."""

@@ -224,8 +224,9 @@ def phi_of_count(n_obstacles: int, config: PhiLawConfig) -> float:
 class CountPhiLaw(_RampedPhi):
     """The paper's obstacle-count law (Fig. 3b), rate-limited (not in paper).
 
-    On each cloud the target is :func:`phi_of_count` of the obstacles seen; Phi moves
-    toward it at ``phi_rate_max`` (m/s^2), continuously in time.
+    On each cloud the target is :func:`phi_of_count` of the obstacle count N
+    (:mod:`tubefly.sensing.obstacles`: by default the obstacles of the new cloud and of
+    the map within 6 m); Phi moves toward it at ``phi_rate_max`` (m/s^2), continuously.
     """
 
     def __init__(self, config: PhiLawConfig) -> None:

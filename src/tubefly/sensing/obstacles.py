@@ -1,9 +1,12 @@
-"""Obstacle count N from the point cloud alone (the input of the paper's Fig. 3b law).
+"""Obstacle count N from the flight software's points alone (the input of Fig. 3b's law).
 
 Lopez, Slotine, How, ICRA 2018, Sec. V and Fig. 3b: the boundary layer thickness Phi is
 a function of "the number of obstacles" N currently seen. The paper does not say how N is
-obtained; here it is the number of distinct clusters of the depth camera's point cloud
-(world frame, built with the estimated pose), never anything read from the world:
+obtained; here it is the number of distinct clusters of points (world frame, built with
+the estimated pose), never anything read from the world. Which points
+(``ObstacleCountConfig.source``, not in the paper): by default the new cloud and the
+planner's kept points within 6 m of the vehicle (the clutter it knows around it, wherever
+its 60 degree view looks); ``view`` clusters the new cloud alone. Each time:
 
 1. drop the ground: points with z below ``ground_z_m`` (0.3 m). The ground returns
    themselves scatter by about 1 cm in z (:mod:`tubefly.sensing.depth`), but the cloud is
@@ -31,6 +34,7 @@ The perception chain is timed by :mod:`tubefly.bench.perception` (``tubefly benc
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 
 import numpy as np
 from numba import njit
@@ -41,6 +45,16 @@ from tubefly.sensing.depth import DepthCamera
 from tubefly.world.forest import World
 
 
+class CountSource(StrEnum):
+    """Which points the obstacle count N clusters."""
+
+    MAP = "map"
+    """The new cloud and the planner's kept obstacle points within ``map_radius_m`` of
+    the vehicle (horizontally): the clutter the vehicle knows around it."""
+    VIEW = "view"
+    """The new cloud alone: the obstacles in the field of view now."""
+
+
 class ObstacleCountConfig(StrictModel):
     """Parameters of the obstacle count (not in paper; all assumed).
 
@@ -48,11 +62,22 @@ class ObstacleCountConfig(StrictModel):
         ground_z_m: points below this height (world frame) are ground, m.
         link_m: points closer than this (horizontally) are the same obstacle, m.
         min_points: smallest cluster that counts as an obstacle.
+        source: which points are clustered (:class:`CountSource`; assumed ``map``). The
+            paper's words are "the number of observed obstacles" and, in world 2, Phi
+            expanding "when no obstacles were in the sensor's FOV". Counted in the view
+            alone, N falls whenever the 60 degree view looks into a gap, along a
+            corridor or at the world's edge, Phi widens there and the wider buffer
+            blocks the way on: in world 2 the count law's flights stopped and timed out
+            more than the clear-path law's. Counted in the map around the vehicle, N is
+            the clutter the vehicle is in, wherever it looks.
+        map_radius_m: the radius of the ``map`` count, m (assumed 6: the camera's range).
     """
 
     ground_z_m: float = Field(0.3, allow_inf_nan=False)
     link_m: float = Field(0.35, gt=0.0, allow_inf_nan=False)
     min_points: int = Field(2, ge=1)
+    source: CountSource = CountSource.MAP
+    map_radius_m: float = Field(6.0, gt=0.0, allow_inf_nan=False)
 
 
 @njit(cache=True, inline="always")

@@ -37,13 +37,13 @@ from tubefly.estimation.base import Estimator, PerfectState
 from tubefly.estimation.observer import ErrorStateObserver, ObserverHealth
 from tubefly.params import NominalVehicle, VehicleParams
 from tubefly.planning.config import PlannerCounters, PlannerStatus, PlanReport
-from tubefly.planning.map import DepthView
+from tubefly.planning.map import DepthView, PlannerMap
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import BufferMode, collision_buffer, make_phi_law
 from tubefly.rotation import quat_from_yaw
 from tubefly.sensing.depth import DepthCamera
 from tubefly.sensing.imu import Imu
-from tubefly.sensing.obstacles import count_obstacles
+from tubefly.sensing.obstacles import CountSource, count_obstacles
 from tubefly.sensing.pose import PoseSensor
 from tubefly.sim.checks import (
     STATE_COLLISION,
@@ -129,6 +129,12 @@ class FlightResult:
     summary: dict[str, Any]
     log: FlightLog
     events: list[RecordingEvent] = field(default_factory=list)
+
+
+def _within(points: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
+    """The points (n, 3) within ``radius_m`` (m) of ``position`` horizontally."""
+    d2 = (points[:, 0] - position[0]) ** 2 + (points[:, 1] - position[1]) ** 2
+    return points[d2 <= radius_m * radius_m]
 
 
 def log_channels(controller_diagnostics: dict[str, np.ndarray]) -> list[Channel]:
@@ -272,7 +278,18 @@ class Perception:
         # (the depth image keeps them: they are the free-space record)
         points = frame.points_world
         points = points[points[:, 2] >= self.count_config.ground_z_m]
-        self.n_obstacles = count_obstacles(points, self.count_config)
+        cc = self.count_config
+        memory = getattr(self.planner, "memory", None)
+        counted = points  # the view; the map count adds the kept points around
+        if cc.source is CountSource.MAP and memory is not None:
+            p, r = est.position, cc.map_radius_m
+            kept = (
+                memory.points_near(p, r)
+                if isinstance(memory, PlannerMap)
+                else _within(memory.points(), p, r)
+            )
+            counted = np.concatenate([kept, points])
+        self.n_obstacles = count_obstacles(counted, cc)
         report = self.last_report
         clear = report.goal_path_clear if report is not None else False
         squeeze = report.blocked if report is not None else False
