@@ -12,29 +12,20 @@ another path is the same flight.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 from pathlib import Path
 
-import tubefly
 from tubefly import __version__
+from tubefly._cache import package_hash
 from tubefly.sim.scenario import FlightInputs, Scenario
 
 __all__ = ["flight_key", "source_hash"]
 
 
-@functools.cache
 def source_hash() -> str:
     """SHA-256 (hex) of the tubefly package's Python sources (paths and bytes, sorted)."""
-    root = Path(tubefly.__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        if "__pycache__" in path.parts:
-            continue
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(path.read_bytes() + b"\0")
-    return digest.hexdigest()
+    return package_hash()
 
 
 def _sha(text: str) -> str:
