@@ -180,14 +180,15 @@ def test_the_planner_hears_whether_the_layer_can_still_thin(law: str) -> None:
     assert any(can for can, _ in heard) == (law == "count")
 
 
-@pytest.mark.parametrize("source", ["map", "view"])
-def test_the_map_count_remembers_the_poles_beside_and_behind(source: str) -> None:
+@pytest.mark.parametrize(("source", "law"), [("map", "count"), ("view", "count"), ("map", "fixed")])
+def test_the_map_count_remembers_the_poles_beside_and_behind(source: str, law: str) -> None:
     """The count law's N (obstacle_count.source): from the view alone it is the clusters
     of the new cloud; from the map it adds the kept points within 6 m, so in world 2's
     dense section it is at least the view's count on almost every frame and above it on
-    many (the poles the 60 degree view has turned from are still there)."""
+    many (the poles the 60 degree view has turned from are still there). A law that
+    does not read N is given (and logs) the view's."""
     scenario = load_scenario(
-        "world2", timeout_s=8.0, phi_law={"kind": "count"}, obstacle_count={"source": source}
+        "world2", timeout_s=8.0, phi_law={"kind": law}, obstacle_count={"source": source}
     )
     flight = Flight(scenario)
     perception, planner = flight.perception, flight.planner
@@ -205,7 +206,7 @@ def test_the_map_count_remembers_the_poles_beside_and_behind(source: str) -> Non
     flight.run()
     n = np.array(heard)
     assert len(n) > 200
-    if source == "view":
+    if source == "view" or law != "count":
         np.testing.assert_array_equal(n[:, 0], n[:, 1])
     else:
         assert np.mean(n[:, 0] >= n[:, 1]) >= 0.99

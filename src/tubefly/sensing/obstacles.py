@@ -69,7 +69,9 @@ class ObstacleCountConfig(StrictModel):
             corridor or at the world's edge, Phi widens there and the wider buffer
             blocks the way on: in world 2 the count law's flights stopped and timed out
             more than the clear-path law's. Counted in the map around the vehicle, N is
-            the clutter the vehicle is in, wherever it looks.
+            the clutter the vehicle is in, wherever it looks. Only the count law reads
+            N; under the other laws the log's N is the view's (the map's clustering
+            costs about 1 ms a frame).
         map_radius_m: the radius of the ``map`` count, m (assumed 6: the camera's range).
     """
 

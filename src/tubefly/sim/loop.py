@@ -39,7 +39,7 @@ from tubefly.params import NominalVehicle, VehicleParams
 from tubefly.planning.config import PlannerCounters, PlannerStatus, PlanReport
 from tubefly.planning.map import DepthView, PlannerMap
 from tubefly.planning.rtip import RtipPlanner
-from tubefly.planning.tube import BufferMode, collision_buffer, make_phi_law
+from tubefly.planning.tube import BufferMode, CountPhiLaw, collision_buffer, make_phi_law
 from tubefly.rotation import quat_from_yaw
 from tubefly.sensing.depth import DepthCamera
 from tubefly.sensing.imu import Imu
@@ -228,6 +228,7 @@ class Perception:
         if "cloud_period_s" not in law.model_fields_set:  # the camera's actual period
             law = law.model_copy(update={"cloud_period_s": 1.0 / scenario.rates.camera_hz})
         self.phi_law = make_phi_law(law)
+        self._law_reads_count = isinstance(self.phi_law, CountPhiLaw)
         self.controller = controller
         self.planner = planner
         has_tube = controller.bound_m() is not None
@@ -280,8 +281,9 @@ class Perception:
         points = points[points[:, 2] >= self.count_config.ground_z_m]
         cc = self.count_config
         memory = getattr(self.planner, "memory", None)
-        counted = points  # the view; the map count adds the kept points around
-        if cc.source is CountSource.MAP and memory is not None:
+        counted = points  # the view; the map count adds the kept points around, where
+        # the law reads N (the others log the view's count: the map's costs ~1 ms a frame)
+        if cc.source is CountSource.MAP and memory is not None and self._law_reads_count:
             p, r = est.position, cc.map_radius_m
             kept = (
                 memory.points_near(p, r)
