@@ -47,15 +47,14 @@ def package_hash() -> str:
     return sources_hash(PACKAGE_ROOT)
 
 
-def cache_dir(root: Path = PACKAGE_ROOT, environ: dict[str, str] | None = None) -> Path:
+def cache_dir(environ: dict[str, str] | None = None) -> Path:
     """The folder numba caches tubefly's kernels in: ``<base>/tubefly-<sources hash>``.
 
     A ``NUMBA_CACHE_DIR`` that already names this version's folder (a child process of
     a configured one) is kept as it is.
     """
     env = os.environ if environ is None else environ
-    digest = package_hash() if root == PACKAGE_ROOT else sources_hash(root)
-    name = f"tubefly-{digest[:16]}"
+    name = f"tubefly-{package_hash()[:16]}"
     given = env.get("NUMBA_CACHE_DIR")
     if given:
         base = Path(given)

@@ -423,6 +423,12 @@ _COMBINE_EVERY = 4
 """Far chunks are forgotten every this many chunk periods."""
 
 
+def points_within(points: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
+    """The points ((n, 3) m, W) within ``radius_m`` (m) of ``position`` horizontally."""
+    d2 = (points[:, 0] - position[0]) ** 2 + (points[:, 1] - position[1]) ** 2
+    return points[d2 <= float(radius_m) ** 2]
+
+
 class PlannerMap:
     """Persistent local map: obstacle points kept while they matter, and views of free space.
 
@@ -682,8 +688,7 @@ class PlannerMap:
         ] + self._fresh
         if not parts:
             return np.zeros((0, 3))
-        pts = np.concatenate(parts)
-        return pts[(pts[:, 0] - p[0]) ** 2 + (pts[:, 1] - p[1]) ** 2 <= r2]
+        return points_within(np.concatenate(parts), position, radius_m)
 
     @property
     def n_views(self) -> int:

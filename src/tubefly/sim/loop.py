@@ -37,7 +37,7 @@ from tubefly.estimation.base import Estimator, PerfectState
 from tubefly.estimation.observer import ErrorStateObserver, ObserverHealth
 from tubefly.params import NominalVehicle, VehicleParams
 from tubefly.planning.config import PlannerCounters, PlannerStatus, PlanReport
-from tubefly.planning.map import DepthView, PlannerMap
+from tubefly.planning.map import DepthView, PlannerMap, points_within
 from tubefly.planning.rtip import RtipPlanner
 from tubefly.planning.tube import BufferMode, CountPhiLaw, collision_buffer, make_phi_law
 from tubefly.rotation import quat_from_yaw
@@ -129,12 +129,6 @@ class FlightResult:
     summary: dict[str, Any]
     log: FlightLog
     events: list[RecordingEvent] = field(default_factory=list)
-
-
-def _within(points: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
-    """The points (n, 3) within ``radius_m`` (m) of ``position`` horizontally."""
-    d2 = (points[:, 0] - position[0]) ** 2 + (points[:, 1] - position[1]) ** 2
-    return points[d2 <= radius_m * radius_m]
 
 
 def log_channels(controller_diagnostics: dict[str, np.ndarray]) -> list[Channel]:
@@ -288,7 +282,7 @@ class Perception:
             kept = (
                 memory.points_near(p, r)
                 if isinstance(memory, PlannerMap)
-                else _within(memory.points(), p, r)
+                else points_within(memory.points(), p, r)
             )
             counted = np.concatenate([kept, points])
         self.n_obstacles = count_obstacles(counted, cc)
