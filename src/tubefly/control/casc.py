@@ -232,6 +232,13 @@ def _outside_layer(x: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def _layer_excess(x: np.ndarray, i: int) -> float:
+    """s_Delta of axis i: how far s_i lies outside [-Phi_i, Phi_i] (0 inside), eq. (14)."""
+    s_i, phi_i = x[S.start + i], x[PHI.start + i]
+    return s_i - np.minimum(np.maximum(s_i, -phi_i), phi_i)
+
+
+@njit(cache=True)
 def _clip(v: float, lo: float, hi: float) -> float:
     """np.minimum(np.maximum(v, lo), hi) on scalars (numpy's NaN rules)."""
     return np.minimum(np.maximum(v, lo), hi)
@@ -280,21 +287,18 @@ def casc_update(
         rates[4],
     )
     speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
-    Y = np.empty(3)  # regressor of (7), Y_i = -|v| v_i
-    f_bar = np.empty(3)
-    for i in range(3):
-        Y[i] = -speed * velocity[i]
-        f_bar[i] = drag_nominal[i] * Y[i]
-    f_bar[2] -= GRAVITY_MPS2
+    # regressor of (7), Y_i = -|v| v_i, and the nominal f
+    Y = (-speed * velocity[0], -speed * velocity[1], -speed * velocity[2])
+    f_bar = (drag_nominal[0] * Y[0], drag_nominal[1] * Y[1], drag_nominal[2] * Y[2] - GRAVITY_MPS2)
     b0 = B_INV
     l0, af0, yf0, uf0, ul0 = L_HAT.start, ACCEL_F.start, Y_F.start, U_F.start, U_LAGGED.start
     if dt > 0.0:
         # composite adaptation (14)-(16) over the last period, with filtered signals
         qw, qx, qy, qz = quat[0], quat[1], quat[2], quat[3]
-        z_body = np.array(
-            [2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)]
-        )
-        collective = x[COLLECTIVE] if np.isfinite(x[COLLECTIVE]) else x[U] @ z_body
+        z_body = (2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy))
+        collective = x[COLLECTIVE]
+        if not np.isfinite(collective):  # not reported: u . z_B (numpy's dot, its bits)
+            collective = np.dot(x[U], np.array(z_body))
         c_esc = dt / (filters[1] + dt)
         alpha = dt / (filters[0] + dt)
         for i in range(3):
@@ -304,21 +308,17 @@ def casc_update(
             x[uf0 + i] += alpha * (x[ul0 + i] - x[uf0 + i])
         b_inv = x[b0]
         b_rate = 0.0
-        e_p = np.empty(3)
-        l_rate = np.empty(3)
         for i in range(3):
-            yf = x[yf0 + i]
-            e_p[i] = b_inv * (x[af0 + i] - 0.0) - (0.0 + x[l0 + i] * yf) - x[uf0 + i]
-            s_i, phi_i = x[S.start + i], x[PHI.start + i]
-            s_delta = s_i - np.minimum(np.maximum(s_i, -phi_i), phi_i)
-            b_rate += -gamma_b * x[U_R.start + i] * s_delta + (
-                -gamma_pb * (x[af0 + i] - 0.0) * e_p[i]
+            e_p = b_inv * (x[af0 + i] - 0.0) - (0.0 + x[l0 + i] * x[yf0 + i]) - x[uf0 + i]
+            x[E_P.start + i] = e_p
+            b_rate += -gamma_b * x[U_R.start + i] * _layer_excess(x, i) + (
+                -gamma_pb * (x[af0 + i] - 0.0) * e_p
             )
-            l_rate[i] = gamma_c * yf * s_delta + gamma_pc * yf * e_p[i]
         x[b0] = _euler(b_inv, b_rate, dt, limits[0], limits[1])
         for i in range(3):
-            x[l0 + i] = _euler(x[l0 + i], l_rate[i], dt, limits[2], limits[3])
-            x[E_P.start + i] = e_p[i]
+            yf = x[yf0 + i]
+            l_rate = gamma_c * yf * _layer_excess(x, i) + gamma_pc * yf * x[E_P.start + i]
+            x[l0 + i] = _euler(x[l0 + i], l_rate, dt, limits[2], limits[3])
     else:
         for i in range(3):
             x[af0 + i] = acceleration[i] - f_bar[i]
@@ -332,14 +332,13 @@ def casc_update(
     b_lo, b_hi, a_lo, a_hi = budget[0], budget[1], budget[2], budget[3]
     eps = np.maximum(np.abs(b_hi * b_inv - 1.0), np.abs(b_lo * b_inv - 1.0))
     beta_min = b_lo * b_inv
-    x_err_dot = np.empty(3)
-    s = np.empty(3)
-    K_use = np.empty(3)
+    # s (3) into x[S] and the K in use into x[K_USED] (the moving-layer gain below
+    # replaces it); nothing in between reads either
     for i in range(3):
         x_err = position[i] - ref_position[i]
-        x_err_dot[i] = velocity[i] - ref_velocity[i]
-        s[i] = x_err_dot[i] + lam[i] * x_err
-        u0 = ref_acceleration[i] - lam[i] * x_err_dot[i] - f_bar[i]
+        x_err_dot = velocity[i] - ref_velocity[i]
+        x[S.start + i] = x_err_dot + lam[i] * x_err
+        u0 = ref_acceleration[i] - lam[i] * x_err_dot - f_bar[i]
         l_i = x[l0 + i]
         lo, hi = b_lo * l_i, b_hi * l_i
         err = np.maximum(
@@ -347,49 +346,47 @@ def casc_update(
             np.maximum(np.abs(a_hi - lo), np.abs(a_hi - hi)),
         )
         F_i = (0.0 + err * np.abs(Y[i])) + eps * np.abs(u0)
-        K_use[i] = K[i]
+        K_use = K[i]
         if budget[5] > 0.0:
             K_b = budget[5] * ((F_i + budget[6 + i] + budget[4]) / beta_min)
             # held at its recent peak, falling at most omega_max * phi_rate_max
             if dt > 0.0 and budget[9 + i] > 0.0:
                 K_b = max(K_b, x[K_HOLD.start + i] - budget[9 + i] * phi_rate_max * dt)
             x[K_HOLD.start + i] = K_b
-            K_use[i] = np.maximum(K[i], K_b)
+            K_use = np.maximum(K[i], K_b)
+        x[K_USED.start + i] = K_use
     # Phi: rate-limited toward its target, never thinner than K / omega_max
-    phi0 = x[PHI].copy()
-    target = x[PHI_TARGET].copy()
+    # the exact step of the tube z_dot = -lambda z + Phi, Phi linear over the step (for
+    # dt > 0); the power and the exponential as the array expressions evaluate them
+    lam2 = lam**2
+    decay = np.exp(-lam * dt)
+    limit = phi_rate_max * dt
     for i in range(3):
+        phi0, target = x[PHI.start + i], x[PHI_TARGET.start + i]
         omega_max = budget[9 + i]
         if omega_max > 0.0:
-            floor = K_use[i] / omega_max
-            target[i] = max(target[i], floor)
-            phi0[i] = max(phi0[i], floor)
-    if dt > 0.0:
-        # the exact step of the tube z_dot = -lambda z + Phi, Phi linear over the step;
-        # the power and the exponential as the array expressions evaluate them
-        lam2 = lam**2
-        decay = np.exp(-lam * dt)
-        limit = phi_rate_max * dt
-        for i in range(3):
-            step = np.minimum(np.maximum(target[i] - phi0[i], -phi_rate_max * dt), limit)
+            floor = x[K_USED.start + i] / omega_max
+            target = max(target, floor)
+            phi0 = max(phi0, floor)
+        b = BOUND.start + i
+        if dt > 0.0:
+            step = np.minimum(np.maximum(target - phi0, -phi_rate_max * dt), limit)
             phi_dot = step / dt
-            z_inf0 = phi0[i] / lam[i] - phi_dot / lam2[i]
-            b = BOUND.start + i
+            z_inf0 = phi0 / lam[i] - phi_dot / lam2[i]
             x[b] = z_inf0 + phi_dot * dt / lam[i] + (x[b] - z_inf0) * decay[i]
-            x[PHI.start + i] = phi0[i] + step
+            x[PHI.start + i] = phi0 + step
             x[PHI_DOT.start + i] = phi_dot
-    else:
-        for i in range(3):
-            x[BOUND.start + i] = np.maximum(x[BOUND.start + i], phi0[i] / lam[i])
-            x[PHI.start + i] = phi0[i]
+        else:
+            x[b] = np.maximum(x[b], phi0 / lam[i])
+            x[PHI.start + i] = phi0
     # (5)/(13) with the moving-layer gain (sliding.gain_for_moving_layer)
     for i in range(3):
-        K_eff = K_use[i] + np.maximum(0.0, -x[PHI_DOT.start + i]) / beta_min
-        z = s[i] / x[PHI.start + i]
+        K_eff = x[K_USED.start + i] + np.maximum(0.0, -x[PHI_DOT.start + i]) / beta_min
+        z = x[S.start + i] / x[PHI.start + i]
         sat = np.minimum(np.maximum(z, -1.0), 1.0)
-        u_r = ref_acceleration[i] - lam[i] * x_err_dot[i] - f_bar[i] - K_eff * sat
+        x_err_dot = velocity[i] - ref_velocity[i]
+        u_r = ref_acceleration[i] - lam[i] * x_err_dot - f_bar[i] - K_eff * sat
         u = -(0.0 + x[l0 + i] * Y[i]) + b_inv * u_r
-        x[S.start + i] = s[i]
         x[U_R.start + i] = u_r
         x[U.start + i] = u
         x[K_USED.start + i] = K_eff

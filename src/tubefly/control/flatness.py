@@ -14,30 +14,88 @@ import math
 import numpy as np
 from numba import njit
 
-from tubefly.rotation import cross3, rotmat_to_quat
+from tubefly.rotation import quat_of_rotation
+
+
+@njit(cache=True)
+def desired_axes(
+    thrust_accel: np.ndarray, yaw: float
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The columns x_d, y_d, z_d of R_d (body -> world), z_d along the thrust vector.
+
+    Nine scalars (x_d, then y_d, then z_d). If the thrust vector is (nearly) zero, z_d is
+    world up.
+    """
+    ax, ay, az = thrust_accel[0], thrust_accel[1], thrust_accel[2]
+    n = math.sqrt(ax**2 + ay**2 + az**2)
+    if n < 1e-6:
+        zx, zy, zz = 0.0, 0.0, 1.0
+    else:
+        zx, zy, zz = ax / n, ay / n, az / n
+    cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
+    # y_d = z_d x x_c, x_c = (cos yaw, sin yaw, 0)
+    yx = zy * 0.0 - zz * sin_yaw
+    yy = zz * cos_yaw - zx * 0.0
+    yz = zx * sin_yaw - zy * cos_yaw
+    ny = math.sqrt(yx**2 + yy**2 + yz**2)
+    if ny < 1e-6:  # thrust horizontal along the heading: keep y_d horizontal
+        yx, yy, yz = -math.sin(yaw), math.cos(yaw), 0.0
+    else:
+        yx, yy, yz = yx / ny, yy / ny, yz / ny
+    # x_d = y_d x z_d
+    xx = yy * zz - yz * zy
+    xy = yz * zx - yx * zz
+    xz = yx * zy - yy * zx
+    return xx, xy, xz, yx, yy, yz, zx, zy, zz
 
 
 @njit(cache=True)
 def desired_rotation(thrust_accel: np.ndarray, yaw: float) -> np.ndarray:
-    """R_d = [x_d y_d z_d] (3, 3), body -> world, with z_d along the thrust vector.
-
-    If the thrust vector is (nearly) zero, z_d is world up.
-    """
-    n = math.sqrt(thrust_accel[0] ** 2 + thrust_accel[1] ** 2 + thrust_accel[2] ** 2)
-    z_d = np.array([0.0, 0.0, 1.0]) if n < 1e-6 else thrust_accel / n
-    x_c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    y_d = cross3(z_d, x_c)
-    ny = math.sqrt(y_d[0] ** 2 + y_d[1] ** 2 + y_d[2] ** 2)
-    if ny < 1e-6:  # thrust horizontal along the heading: keep y_d horizontal
-        y_d = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    else:
-        y_d = y_d / ny
-    x_d = cross3(y_d, z_d)
+    """R_d = [x_d y_d z_d] (3, 3), body -> world, with z_d along the thrust vector."""
+    xx, xy, xz, yx, yy, yz, zx, zy, zz = desired_axes(thrust_accel, yaw)
     R = np.empty((3, 3))
-    R[:, 0] = x_d
-    R[:, 1] = y_d
-    R[:, 2] = z_d
+    R[0, 0], R[1, 0], R[2, 0] = xx, xy, xz
+    R[0, 1], R[1, 1], R[2, 1] = yx, yy, yz
+    R[0, 2], R[1, 2], R[2, 2] = zx, zy, zz
     return R
+
+
+@njit(cache=True)
+def flat_attitude_into(
+    thrust_accel: np.ndarray,
+    thrust_accel_rate: np.ndarray,
+    thrust_accel_accel: np.ndarray,
+    yaw: float,
+    yaw_rate: float,
+    q_out: np.ndarray,
+    omega_out: np.ndarray,
+    alpha_out: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """:func:`flat_attitude` into (4,), (3,), (3,) arrays; ``work`` (5, 3) scratch.
+
+    No temporaries. The dot products stay numpy's (its BLAS call rounds differently from
+    a sum in index order, and the flights keep their bits).
+    """
+    x_d, y_d, z_d, h_w, h_a = work[0], work[1], work[2], work[3], work[4]
+    x_d[0], x_d[1], x_d[2], y_d[0], y_d[1], y_d[2], z_d[0], z_d[1], z_d[2] = desired_axes(
+        thrust_accel, yaw
+    )
+    n = max(math.sqrt(np.dot(thrust_accel, thrust_accel)), 1e-3)
+    z_rate = np.dot(z_d, thrust_accel_rate)
+    z_acc = np.dot(z_d, thrust_accel_accel)
+    for i in range(3):
+        h_w[i] = (thrust_accel_rate[i] - z_rate * z_d[i]) / n
+        h_a[i] = (thrust_accel_accel[i] - z_acc * z_d[i]) / n
+    w_x, w_y = -np.dot(h_w, y_d), np.dot(h_w, x_d)
+    damp = 2.0 * z_rate / n
+    omega_out[0], omega_out[1], omega_out[2] = w_x, w_y, yaw_rate * z_d[2]
+    alpha_out[0] = -np.dot(h_a, y_d) - damp * w_x
+    alpha_out[1] = np.dot(h_a, x_d) - damp * w_y
+    alpha_out[2] = 0.0
+    q_out[0], q_out[1], q_out[2], q_out[3] = quat_of_rotation(
+        x_d[0], y_d[0], z_d[0], x_d[1], y_d[1], z_d[1], x_d[2], y_d[2], z_d[2]
+    )
 
 
 @njit(cache=True)
@@ -55,12 +113,9 @@ def flat_attitude(
     h_w = (a_dot - (z_d . a_dot) z_d) / |a|; omega_d = (-h_w . y_d, h_w . x_d, psi_dot z_W . z_d).
     alpha_d keeps the leading terms: (a_ddot projected) / |a| - 2 (z_d . a_dot)/|a| omega.
     """
-    R = desired_rotation(thrust_accel, yaw)
-    x_d, y_d, z_d = R[:, 0].copy(), R[:, 1].copy(), R[:, 2].copy()
-    n = max(math.sqrt(np.dot(thrust_accel, thrust_accel)), 1e-3)
-    h_w = (thrust_accel_rate - np.dot(z_d, thrust_accel_rate) * z_d) / n
-    omega = np.array([-np.dot(h_w, y_d), np.dot(h_w, x_d), yaw_rate * z_d[2]])
-    h_a = (thrust_accel_accel - np.dot(z_d, thrust_accel_accel) * z_d) / n
-    damp = 2.0 * np.dot(z_d, thrust_accel_rate) / n
-    alpha = np.array([-np.dot(h_a, y_d) - damp * omega[0], np.dot(h_a, x_d) - damp * omega[1], 0.0])
-    return rotmat_to_quat(R), omega, alpha
+    q, omega, alpha = np.empty(4), np.empty(3), np.empty(3)
+    flat_attitude_into(
+        thrust_accel, thrust_accel_rate, thrust_accel_accel, yaw, yaw_rate, q, omega, alpha,
+        np.empty((5, 3)),
+    )  # fmt: skip
+    return q, omega, alpha

@@ -17,12 +17,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from tubefly.control.attitude import attitude_sliding_control
+from tubefly.control.attitude import attitude_sliding_control_into
 from tubefly.control.casc import B_INV, COLLECTIVE, casc_update
-from tubefly.control.flatness import flat_attitude
-from tubefly.control.mixer import commanded_wrench, mix
+from tubefly.control.flatness import flat_attitude_into
+from tubefly.control.mixer import commanded_wrench_into, mix_into
 from tubefly.control.pid import pid_position
-from tubefly.rotation import rotate
 from tubefly.types import ActuatorMode, Command
 
 KIND_CASC, KIND_PID = 0, 1
@@ -44,7 +43,9 @@ C_QUAT = slice(24, 28)  # attitude of the last step's estimate
 C_OMEGA = slice(28, 31)  # body rate of the last step's estimate, rad/s
 C_ACCEL = slice(31, 34)  # acceleration used by the last step, m/s^2
 C_THRUST_ACC = slice(34, 37)  # last desired specific thrust, m/s^2
-N_CTRL_STATE = 37
+C_ALPHA_D = slice(37, 40)  # last desired angular acceleration, rad/s^2
+C_U = slice(40, 44)  # the mixer's last commands (throttles, or virtual ones)
+N_CTRL_STATE = 44
 
 # the command vector written by stack_step
 CMD_THROTTLES = slice(0, 4)
@@ -146,9 +147,8 @@ def stack_step(
         acc = c[C_A_EST].copy()
     c[C_V_PREV] = velocity
     c[C_V_SET] = 1.0
-    # copies: contiguous arrays, the specialisations the Python callers compile
-    rp, rv, ra = ref[0:3].copy(), ref[3:6].copy(), ref[6:9].copy()
-    a_dot, a_ddot = ref[9:12].copy(), ref[12:15].copy()
+    rp, rv, ra = ref[0:3], ref[3:6], ref[6:9]  # views: contiguous, the callers' types
+    a = c[C_THRUST_ACC]  # the desired specific thrust, written by the position loop
     if kind == KIND_CASC:
         lam, K, drag, rates, limits, filters, budget = (
             gains[0],
@@ -159,7 +159,6 @@ def stack_step(
             gains[5],
             gains[6],
         )
-        a = np.empty(3)
         casc_update(
             loop_state,
             position,
@@ -181,7 +180,7 @@ def stack_step(
         )
         k_hat = scal[S_LOOP_MASS] / (4.0 * loop_state[B_INV])
     else:
-        a, nxt = pid_position(
+        a_pid, nxt = pid_position(
             position,
             velocity,
             rp,
@@ -194,37 +193,46 @@ def stack_step(
             gains[9],
             scal[S_PID_LIMIT],
         )
+        a[:] = a_pid
         loop_state[:] = nxt
         k_hat = scal[S_LOOP_K]
-    q_d, w_d, alpha_d = flat_attitude(a, a_dot, a_ddot, ref[15], ref[16])
-    moment, s_att = attitude_sliding_control(
-        quat, omega, q_d, w_d, alpha_d, gains[13], gains[10], gains[11], gains[12]
-    )
+    q_d, w_d, alpha_d = c[C_Q_D], c[C_W_D], c[C_ALPHA_D]
+    work = np.empty((8, 3))  # the steps' scratch (one allocation instead of twenty)
+    flat_attitude_into(a, ref[9:12], ref[12:15], ref[15], ref[16], q_d, w_d, alpha_d, work)
+    moment = cmd[CMD_MOMENT_DESIRED]
+    attitude_sliding_control_into(
+        quat, omega, q_d, w_d, alpha_d, gains[13], gains[10], gains[11], gains[12], moment,
+        c[C_S_ATT], work,
+    )  # fmt: skip
     # collective thrust: the desired specific thrust projected on the body z axis
-    z_body = rotate(quat, np.array([0.0, 0.0, 1.0]))
+    # (rotation.rotate of z_B = (0, 0, 1))
+    qw, ux, uy, uz = quat[0], quat[1], quat[2], quat[3]
+    tx = 2.0 * (uy * 1.0 - uz * 0.0)
+    ty = 2.0 * (uz * 0.0 - ux * 1.0)
+    tz = 2.0 * (ux * 0.0 - uy * 0.0)
+    z_body = work[0]
+    z_body[0] = 0.0 + qw * tx + (uy * tz - uz * ty)
+    z_body[1] = 0.0 + qw * ty + (uz * tx - ux * tz)
+    z_body[2] = 1.0 + qw * tz + (ux * ty - uy * tx)
     thrust = np.dot(a, z_body) * scal[S_MASS]
     if scal[S_THRUST_MIN] > thrust:  # Python's max(thrust, floor): a NaN thrust stays NaN
         thrust = scal[S_THRUST_MIN]
-    if not np.isfinite(a).all():
+    if not (np.isfinite(a[0]) and np.isfinite(a[1]) and np.isfinite(a[2])):
         thrust = np.nan
-    u = mix(thrust, moment, gains[15], k_hat, scal[S_U_MAX])
+    u = c[C_U]
+    mix_into(thrust, moment, gains[15], k_hat, scal[S_U_MAX], u)
     if kind == KIND_CASC:  # the prediction error uses what was applied
         loop_state[COLLECTIVE] = 0.25 * (u[0] + u[1] + u[2] + u[3])
-    c[C_S_ATT] = s_att
-    c[C_Q_D] = q_d
-    c[C_W_D] = w_d
     c[C_K_HAT] = k_hat
     c[C_ACCEL] = acc
-    c[C_THRUST_ACC] = a
     c[C_QUAT] = quat
     c[C_OMEGA] = omega
-    rotor_thrusts, thrust_cmd, moment_cmd = commanded_wrench(u, scal[S_K_NOMINAL], gains[14])
+    wrench = np.empty(4)  # T and M of what the mixer commands
+    commanded_wrench_into(u, scal[S_K_NOMINAL], gains[14], cmd[CMD_ROTOR_THRUSTS], wrench)
     if throttles_mode:
         cmd[CMD_THROTTLES] = u
     else:
         cmd[CMD_THROTTLES] = np.nan
-    cmd[CMD_THRUST] = thrust_cmd
-    cmd[CMD_MOMENT] = moment_cmd
-    cmd[CMD_ROTOR_THRUSTS] = rotor_thrusts
+    cmd[CMD_THRUST] = wrench[0]
+    cmd[CMD_MOMENT] = wrench[1:4]
     cmd[CMD_THRUST_DESIRED] = thrust
-    cmd[CMD_MOMENT_DESIRED] = moment

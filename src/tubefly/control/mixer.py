@@ -28,6 +28,65 @@ def allocation_matrix(arm_length_m: float, yaw_torque_coefficient_m: float) -> n
 
 
 @njit(cache=True)
+def mix_into(
+    thrust_N: float,
+    moment_Nm: np.ndarray,
+    alloc_inv: np.ndarray,
+    k_hat: float,
+    u_max: float,
+    out: np.ndarray,
+) -> None:
+    """:func:`mix` into ``out`` (4,), on scalars (no temporaries; the same arithmetic)."""
+    m0, m1, m2 = moment_Nm[0], moment_Nm[1], moment_Nm[2]
+    if not (np.isfinite(thrust_N) and np.isfinite(m0) and np.isfinite(m1)):
+        out[:] = np.nan  # let the loop see the failure, never hide it
+        return
+    if not (np.isfinite(m2) and np.isfinite(k_hat)):
+        out[:] = np.nan
+        return
+    f_max = k_hat * u_max  # force at full throttle under the estimated linear map
+    # rotor i's roll/pitch force alloc_inv[i, 1] M_x + alloc_inv[i, 2] M_y and yaw force
+    # alloc_inv[i, 3] M_z, each times its scale (1, or the shrink of a spread too wide
+    # for f_max with yaw dropped: x 0.0, as the array code did)
+    rp_scale, yaw_scale = 1.0, 1.0
+    rp_max, rp_min = -np.inf, np.inf
+    for i in range(4):
+        rp = alloc_inv[i, 1] * m0 + alloc_inv[i, 2] * m1
+        rp_max, rp_min = max(rp_max, rp), min(rp_min, rp)
+    spread = rp_max - rp_min
+    if spread > f_max:
+        rp_scale, yaw_scale = f_max / spread, 0.0
+        rp_max, rp_min = -np.inf, np.inf
+        for i in range(4):
+            rp = (alloc_inv[i, 1] * m0 + alloc_inv[i, 2] * m1) * rp_scale
+            rp_max, rp_min = max(rp_max, rp), min(rp_min, rp)
+    lo = -rp_min
+    hi = f_max - rp_max
+    per_motor = min(max(0.25 * thrust_N, lo), hi)  # X frame: T shared equally
+    scale = 1.0
+    for i in range(4):
+        base = per_motor + (alloc_inv[i, 1] * m0 + alloc_inv[i, 2] * m1) * rp_scale
+        yaw = (alloc_inv[i, 3] * m2) * yaw_scale
+        if yaw > 0.0:
+            room = f_max - base
+            if yaw * scale > room:
+                scale = max(room, 0.0) / yaw
+        elif yaw < 0.0:
+            room = base
+            if -yaw * scale > room:
+                scale = max(room, 0.0) / -yaw
+    for i in range(4):
+        base = per_motor + (alloc_inv[i, 1] * m0 + alloc_inv[i, 2] * m1) * rp_scale
+        yaw = (alloc_inv[i, 3] * m2) * yaw_scale
+        throttle = (base + scale * yaw) / k_hat
+        if throttle < 0.0:
+            throttle = 0.0
+        elif throttle > u_max:
+            throttle = u_max
+        out[i] = throttle
+
+
+@njit(cache=True)
 def mix(
     thrust_N: float,
     moment_Nm: np.ndarray,
@@ -40,37 +99,23 @@ def mix(
     k_hat: N per unit throttle per rotor (the estimated map); u_max: the largest
     command (1 for throttles; may be ``inf``: then only the rotor forces' sign limits).
     """
-    if not (np.isfinite(thrust_N) and np.all(np.isfinite(moment_Nm)) and np.isfinite(k_hat)):
-        return np.full(4, np.nan)  # let the loop see the failure, never hide it
-    f_max = k_hat * u_max  # force at full throttle under the estimated linear map
-    f_rp = alloc_inv[:, 1] * moment_Nm[0] + alloc_inv[:, 2] * moment_Nm[1]
-    f_yaw = alloc_inv[:, 3] * moment_Nm[2]
-    spread = f_rp.max() - f_rp.min()
-    if spread > f_max:
-        f_rp = f_rp * (f_max / spread)
-        f_yaw = f_yaw * 0.0
-    lo = -f_rp.min()
-    hi = f_max - f_rp.max()
-    per_motor = min(max(0.25 * thrust_N, lo), hi)  # X frame: T shared equally
-    base = per_motor + f_rp
-    scale = 1.0
+    out = np.empty(4)
+    mix_into(thrust_N, moment_Nm, alloc_inv, k_hat, u_max, out)
+    return out
+
+
+@njit(cache=True)
+def commanded_wrench_into(
+    u: np.ndarray,
+    k_nominal: float,
+    alloc: np.ndarray,
+    forces_out: np.ndarray,
+    wrench_out: np.ndarray,
+) -> None:
+    """:func:`commanded_wrench` into ``forces_out`` (4,) and ``wrench_out`` (4,: T, M)."""
     for i in range(4):
-        if f_yaw[i] > 0.0:
-            room = f_max - base[i]
-            if f_yaw[i] * scale > room:
-                scale = max(room, 0.0) / f_yaw[i]
-        elif f_yaw[i] < 0.0:
-            room = base[i]
-            if -f_yaw[i] * scale > room:
-                scale = max(room, 0.0) / -f_yaw[i]
-    forces = base + scale * f_yaw
-    throttles = forces / k_hat
-    for i in range(4):
-        if throttles[i] < 0.0:
-            throttles[i] = 0.0
-        elif throttles[i] > u_max:
-            throttles[i] = u_max
-    return throttles
+        forces_out[i] = k_nominal * u[i]
+    np.dot(alloc, forces_out, wrench_out)
 
 
 @njit(cache=True)
@@ -82,6 +127,6 @@ def commanded_wrench(
     Under the nominal linear map ``F = k_nominal * u``; ``alloc`` is
     :func:`allocation_matrix`. NaN commands give NaN.
     """
-    forces = k_nominal * u
-    wrench = alloc @ forces
+    forces, wrench = np.empty(4), np.empty(4)
+    commanded_wrench_into(u, k_nominal, alloc, forces, wrench)
     return forces, wrench[0], wrench[1:].copy()

@@ -49,25 +49,22 @@ _MAX_EXTRAPOLATION_S = 0.01
 
 
 @njit(cache=True)
-def quat_exp(rv: np.ndarray) -> np.ndarray:
-    """Exp map: unit quaternion of rotation vector ``rv`` (rad), [S] Sec. 2 (Exp)."""
-    angle = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
-    out = np.empty(4)
+def quat_exp_of(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
+    """Exp map on scalars: the unit quaternion (w, x, y, z) of rotation vector (rx, ry, rz)."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
     if angle < 1e-9:
         # second-order series, renormalised
-        out[0] = 1.0
-        out[1] = 0.5 * rv[0]
-        out[2] = 0.5 * rv[1]
-        out[3] = 0.5 * rv[2]
         n = math.sqrt(1.0 + 0.25 * angle * angle)
-        for i in range(4):
-            out[i] /= n
-        return out
+        return 1.0 / n, 0.5 * rx / n, 0.5 * ry / n, 0.5 * rz / n
     s = math.sin(0.5 * angle) / angle
-    out[0] = math.cos(0.5 * angle)
-    out[1] = rv[0] * s
-    out[2] = rv[1] * s
-    out[3] = rv[2] * s
+    return math.cos(0.5 * angle), rx * s, ry * s, rz * s
+
+
+@njit(cache=True)
+def quat_exp(rv: np.ndarray) -> np.ndarray:
+    """Exp map: unit quaternion of rotation vector ``rv`` (rad), [S] Sec. 2 (Exp)."""
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = quat_exp_of(rv[0], rv[1], rv[2])
     return out
 
 
@@ -141,6 +138,20 @@ def propagate_covariance(
         P_out[i, i] += q_diag[i]
 
 
+@njit(cache=True, inline="always")
+def _rotmat_into(w: float, x: float, y: float, z: float, R: np.ndarray) -> None:
+    """rotation.quat_to_rotmat of (w, x, y, z) into ``R`` (3, 3), the same arithmetic."""
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
 @njit(cache=True)
 def propagate(
     x: np.ndarray,
@@ -162,39 +173,42 @@ def propagate(
     bgx, bgy, bgz = x[10], x[11], x[12]
     bax, bay, baz = x[13], x[14], x[15]
     # mid-point bias-corrected rate, attitude by the exact exponential of it
-    wv = np.empty(3)
-    wv[0] = (0.5 * (u0[0] + u1[0]) - bgx) * dt
-    wv[1] = (0.5 * (u0[1] + u1[1]) - bgy) * dt
-    wv[2] = (0.5 * (u0[2] + u1[2]) - bgz) * dt
-    dq = quat_exp(wv)
-    q0 = x[6:10]
-    q1 = quat_multiply(q0, dq)
-    qn = math.sqrt(q1[0] ** 2 + q1[1] ** 2 + q1[2] ** 2 + q1[3] ** 2)
-    R0 = quat_to_rotmat(q0)
-    R1 = quat_to_rotmat(q1 / qn)
+    dw, dx, dy, dz = quat_exp_of(
+        (0.5 * (u0[0] + u1[0]) - bgx) * dt,
+        (0.5 * (u0[1] + u1[1]) - bgy) * dt,
+        (0.5 * (u0[2] + u1[2]) - bgz) * dt,
+    )
+    pw, px, py, pz = x[6], x[7], x[8], x[9]
+    # q1 = q0 (x) dq (rotation.quat_multiply), normalised
+    q1w = pw * dw - px * dx - py * dy - pz * dz
+    q1x = pw * dx + px * dw + py * dz - pz * dy
+    q1y = pw * dy - px * dz + py * dw + pz * dx
+    q1z = pw * dz + px * dy - py * dx + pz * dw
+    qn = math.sqrt(q1w**2 + q1x**2 + q1y**2 + q1z**2)
+    q1w, q1x, q1y, q1z = q1w / qn, q1x / qn, q1y / qn, q1z / qn
+    # one scratch: R0, R1, then the Jacobian blocks A_vt, A_vb, Th
+    blocks = np.empty((5, 3, 3))
+    R0, R1, A_vt, A_vb, Th = blocks[0], blocks[1], blocks[2], blocks[3], blocks[4]
+    _rotmat_into(pw, px, py, pz, R0)
+    _rotmat_into(q1w, q1x, q1y, q1z, R1)
     f0x, f0y, f0z = u0[3] - bax, u0[4] - bay, u0[5] - baz
     f1x, f1y, f1z = u1[3] - bax, u1[4] - bay, u1[5] - baz
-    a0 = np.empty(3)
-    a1 = np.empty(3)
-    for i in range(3):
-        a0[i] = R0[i, 0] * f0x + R0[i, 1] * f0y + R0[i, 2] * f0z
-        a1[i] = R1[i, 0] * f1x + R1[i, 1] * f1y + R1[i, 2] * f1z
-    a0[2] -= GRAVITY_MPS2
-    a1[2] -= GRAVITY_MPS2
     h = dt * dt / 6.0
     for i in range(3):
-        x_out[i] = x[i] + x[3 + i] * dt + h * (2.0 * a0[i] + a1[i])
-        x_out[3 + i] = x[3 + i] + 0.5 * dt * (a0[i] + a1[i])
-    for i in range(4):
-        x_out[6 + i] = q1[i] / qn
+        a0 = R0[i, 0] * f0x + R0[i, 1] * f0y + R0[i, 2] * f0z
+        a1 = R1[i, 0] * f1x + R1[i, 1] * f1y + R1[i, 2] * f1z
+        if i == 2:
+            a0 -= GRAVITY_MPS2
+            a1 -= GRAVITY_MPS2
+        x_out[i] = x[i] + x[3 + i] * dt + h * (2.0 * a0 + a1)
+        x_out[3 + i] = x[3 + i] + 0.5 * dt * (a0 + a1)
+    x_out[6], x_out[7], x_out[8], x_out[9] = q1w, q1x, q1y, q1z
     for i in range(10, 16):
         x_out[i] = x[i]
     # Jacobian blocks: F_vtheta = -R [f x] dt, F_vba = -R dt, F_thetatheta = R(dq)^T
     fx = 0.5 * (f0x + f1x)
     fy = 0.5 * (f0y + f1y)
     fz = 0.5 * (f0z + f1z)
-    A_vt = np.empty((3, 3))
-    A_vb = np.empty((3, 3))
     for i in range(3):
         # row i of R [f x]: [R_i1 fz - R_i2 fy, R_i2 fx - R_i0 fz, R_i0 fy - R_i1 fx]
         A_vt[i, 0] = -dt * (R0[i, 1] * fz - R0[i, 2] * fy)
@@ -202,8 +216,10 @@ def propagate(
         A_vt[i, 2] = -dt * (R0[i, 0] * fy - R0[i, 1] * fx)
         for k in range(3):
             A_vb[i, k] = -dt * R0[i, k]
-    Rd = quat_to_rotmat(dq)
-    Th = Rd.T.copy()
+    _rotmat_into(dw, dx, dy, dz, R1)  # R(dq), transposed into Th
+    for i in range(3):
+        for k in range(3):
+            Th[i, k] = R1[k, i]
     q_diag = np.zeros(15)
     for i in range(3):
         q_diag[3 + i] = psd[0] * dt
