@@ -36,8 +36,10 @@ from tubefly.planning.primitives import (
     solve_velocity_change,
     stop_distance_nb,
     stopping_distance_along,
+    sum_np,
     velocity_change_segments,
 )
+from tubefly.planning.rtip import _plan_samples
 
 CFG = PlannerConfig(takeoff_wait_s=0.0)
 
@@ -510,3 +512,49 @@ def test_directions_and_costs_are_the_array_code() -> None:
                 np.testing.assert_array_equal(
                     direction_costs(dirs, g, lst, cfg), reference_costs(dirs, g, lst, cfg)
                 )
+
+
+def test_sum_is_numpys() -> None:
+    rng = np.random.default_rng(3)
+    for trial in range(5000):
+        n = int(rng.integers(0, 129))
+        x = rng.normal(size=n) * 10.0 ** rng.uniform(-3, 3, size=n)
+        if trial % 5 == 0:
+            x[rng.random(n) < 0.5] = rng.choice([0.0, -0.0])
+        assert np.float64(sum_np(x)).tobytes() == np.sum(x).tobytes()
+    with pytest.raises(ValueError):
+        sum_np(np.zeros(129))
+
+
+def reference_plan_samples(seg: Segments, offset, tau, end_rel, n, lo, hi):
+    """The array code of RtipPlanner.plan_clear that _plan_samples replaced."""
+    seg = seg.translated(offset)
+    one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
+    rel = np.linspace(tau, end_rel, n)
+    pts = segment_positions_speeds(one, np.zeros(len(rel), dtype=np.int64), rel)[:, :3]
+    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    gap = float(np.max(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    out = np.maximum(np.maximum(lo - pts, pts - hi), 0.0)
+    return pts, length, gap, bool(np.all(out <= out[:1] + 1e-9))
+
+
+def test_plan_samples_are_the_array_code() -> None:
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        prim = Primitive.velocity_change(
+            0.0, rng.normal(size=3) * 20, rng.normal(size=3) * 3, rng.normal(size=3) * 3,
+            rng.normal(size=3) * 3, limits=CFG.limits,
+        )  # fmt: skip
+        s = prim.segments
+        offset = rng.normal(size=3) * (0.0 if trial % 3 == 0 else 1.0)
+        tau = float(rng.uniform(0.0, 1.0))
+        end_rel = tau + float(rng.choice([0.0, 1e-4, rng.uniform(0.0, 3.0)]))
+        lo = rng.normal(size=3) * 20 - np.array([0.0, 0.0, np.inf if trial % 4 == 0 else 0.0])
+        hi = lo + rng.uniform(0.0, 40.0, size=3)
+        got = _plan_samples(
+            s.t[None], s.p[None], s.v[None], s.a[None], s.j[None], offset, tau, end_rel, 33,
+            lo, hi,
+        )  # fmt: skip
+        want = reference_plan_samples(s, offset, tau, end_rel, 33, lo, hi)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:] == want[1:]

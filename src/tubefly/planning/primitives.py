@@ -718,6 +718,37 @@ def linspace_np(start: float, stop: float, num: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def sum_np(x: np.ndarray) -> float:
+    """``np.sum(x)`` of a 1-D float array of at most 128 values, compiled in numpy's order.
+
+    numpy's pairwise summation, added to the identity 0.0: fewer than 8 values in order
+    (from -0.0), up to 128 in eight interleaved partial sums combined as a tree, then the
+    rest in order; a plain loop rounds differently. (numpy splits longer arrays in
+    halves, recursively: not compiled here, as numba's cache does not load recursive
+    kernels.)
+    """
+    n = x.shape[0]
+    if n > 128:
+        raise ValueError("sum_np: at most 128 values")
+    if n < 8:
+        res = -0.0
+        for i in range(n):
+            res += x[i]
+        return 0.0 + res
+    r = x[:8].copy()
+    i = 8
+    while i < n - n % 8:
+        for k in range(8):
+            r[k] += x[i + k]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < n:
+        res += x[i]
+        i += 1
+    return 0.0 + res
+
+
+@njit(cache=True)
 def _arc_table(
     t: np.ndarray,
     p: np.ndarray,

@@ -184,6 +184,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from tubefly.planning.candidates import (
     approach_speed,
@@ -210,12 +211,62 @@ from tubefly.planning.primitives import (
     PathStop,
     Primitive,
     Segments,
+    linspace_np,
+    positions_speeds_at,
     stopping_distance_along,
+    sum_np,
 )
 from tubefly.planning.select import candidate_costs, stop_primitive
 from tubefly.planning.yaw import YawSegment, yaw_segment
 from tubefly.rotation import wrap_angle, yaw_of
 from tubefly.types import Reference, State
+
+# ========================================================================== kernels
+
+
+@njit(cache=True)
+def _plan_samples(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    offset_m: np.ndarray,
+    tau: float,
+    end_rel: float,
+    n: int,
+    fence_lo: np.ndarray,
+    fence_hi: np.ndarray,
+) -> tuple[np.ndarray, float, float, bool]:
+    """The samples of a committed plan's path that :meth:`RtipPlanner.plan_clear` tests.
+
+    The profile ``(1, 3, S)`` shifted by ``offset_m`` ((3,) m), at ``n`` relative times
+    ``np.linspace(tau, end_rel, n)`` (s). Returns the positions ((n, 3) m, W), the sum and
+    the longest of the chords between consecutive ones (m), and whether no sample lies
+    further outside the fence ``(fence_lo, fence_hi)`` on any axis than the first does
+    (within 1e-9 m). The arithmetic of the numpy code it replaced, to the bit.
+    """
+    shifted = np.empty_like(p)
+    for i in range(3):
+        for k in range(p.shape[2]):
+            shifted[0, i, k] = p[0, i, k] + offset_m[i]
+    rel = linspace_np(tau, end_rel, n)
+    pts = positions_speeds_at(t, shifted, v, a, j, np.zeros(n, dtype=np.int64), rel)[:, :3].copy()
+    chords = np.empty(n - 1)
+    for r in range(n - 1):
+        dx = pts[r + 1, 0] - pts[r, 0]
+        dy = pts[r + 1, 1] - pts[r, 1]
+        dz = pts[r + 1, 2] - pts[r, 2]
+        chords[r] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    fence_ok = True
+    for i in range(3):
+        first = max(fence_lo[i] - pts[0, i], pts[0, i] - fence_hi[i], 0.0)
+        for r in range(n):
+            out = max(fence_lo[i] - pts[r, i], pts[r, i] - fence_hi[i], 0.0)
+            if not (math.isfinite(pts[r, i]) and out <= first + 1e-9):  # NaN: as numpy's
+                fence_ok = False
+    return pts, sum_np(chords), chords.max(), fence_ok
+
 
 # ========================================================================== planner
 
@@ -438,11 +489,12 @@ class RtipPlanner:
         tau = now.sigma_at(t_s) if on_stop else t_s - base.t0_s
         if plan.end_rel - tau <= 1e-6:
             return self._point_clear(self.reference_state(t_s)[0], buffer_m)
-        seg = base.segments.translated(plan.offset_m)
-        one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
-        rel = np.linspace(tau, plan.end_rel, 33)
-        pts = segment_positions(one, np.zeros(len(rel), dtype=np.int64), rel)
-        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        s = base.segments
+        fence = self.fence_for(buffer_m)
+        pts, length, gap, fence_ok = _plan_samples(
+            s.t[None], s.p[None], s.v[None], s.a[None], s.j[None], plan.offset_m, tau,
+            plan.end_rel, 33, *fence,
+        )  # fmt: skip
         if length < 1e-3:
             return self._point_clear(pts[0], buffer_m)
         memory = (
@@ -451,17 +503,14 @@ class RtipPlanner:
             else self.memory
         )
         # most frames: no point anywhere near the samples (spheres between them overlap)
-        gap = float(np.max(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         near = memory.distance(pts, buffer_m + gap + 1e-3)
-        if float(near.min()) > buffer_m + 0.5 * gap:
-            lo, hi = self.fence_for(buffer_m)
-            out = np.maximum(np.maximum(lo - pts, pts - hi), 0.0)
-            if bool(np.all(out <= out[:1] + 1e-9)):
-                return True
+        if fence_ok and float(near.min()) > buffer_m + 0.5 * gap:
+            return True
+        seg = s.translated(plan.offset_m)
+        one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
         res = check_primitives(
             one, np.array([tau]), memory, buffer_m=buffer_m, length_m=length + 0.05,
-            config=self.config, observe=np.zeros(1, dtype=bool),
-            fence=self.fence_for(buffer_m),
+            config=self.config, observe=np.zeros(1, dtype=bool), fence=fence,
         )  # fmt: skip
         return bool(res.free[0] or res.t_end_rel[0] >= plan.end_rel - 1e-6)
 
