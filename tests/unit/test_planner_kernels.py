@@ -18,6 +18,7 @@ from tubefly.bench.synthetic import random_forest, synthetic_view
 from tubefly.planning.candidates import (
     build_candidates,
     direction_costs,
+    direction_speeds,
     sample_directions,
     segment_positions_speeds,
 )
@@ -40,6 +41,7 @@ from tubefly.planning.primitives import (
     velocity_change_segments,
 )
 from tubefly.planning.rtip import _plan_samples
+from tubefly.planning.select import candidate_costs
 
 CFG = PlannerConfig(takeoff_wait_s=0.0)
 
@@ -558,3 +560,55 @@ def test_plan_samples_are_the_array_code() -> None:
         want = reference_plan_samples(s, offset, tau, end_rel, 33, lo, hi)
         np.testing.assert_array_equal(got[0], want[0])
         assert got[1:] == want[1:]
+
+
+def reference_direction_speeds(dirs, goal_dir, cruise_mps, config):
+    """The array code of direction_speeds that _away_speeds replaced."""
+    d_xy = dirs[:, :2]
+    g_xy = np.asarray(goal_dir, dtype=float)[:2]
+    norms = np.linalg.norm(d_xy, axis=1) * float(np.linalg.norm(g_xy))
+    cos = np.where(norms > 1e-9, (d_xy @ g_xy) / np.maximum(norms, 1e-12), 1.0)
+    full, away = (math.cos(math.radians(a)) for a in config.away_angles_deg)
+    frac = np.clip((cos - away) / (full - away), 0.0, 1.0)
+    slow = min(config.away_speed_mps, cruise_mps)
+    return slow + frac * (cruise_mps - slow)
+
+
+def test_direction_speeds_are_the_array_code() -> None:
+    rng = np.random.default_rng(12)
+    for trial in range(500):
+        dirs = sample_directions(float(rng.uniform(-4, 4)), CFG)
+        if trial % 7 == 0:
+            dirs[int(rng.integers(len(dirs)))] = [0.0, 0.0, 1.0]  # vertical
+        g = rng.normal(size=3)
+        if trial % 11 == 0:
+            g[:2] = 0.0
+        g /= np.linalg.norm(g)
+        cruise = float(rng.choice([0.3, 1.0, rng.uniform(0.0, 5.0), CFG.v_max_mps]))
+        np.testing.assert_array_equal(
+            direction_speeds(dirs, g, cruise, CFG), reference_direction_speeds(dirs, g, cruise, CFG)
+        )
+
+
+def reference_candidate_costs(dir_cost, check, config):
+    """The array code of candidate_costs that _total_costs replaced."""
+    late = config.late_collision_weight * (config.sensor_range_m - check.clear_m) ** 2
+    cost = np.where(check.free, dir_cost, dir_cost + late)
+    return np.where(np.isfinite(check.backup_t_rel), cost, np.inf)
+
+
+def test_candidate_costs_are_the_array_code() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(500):
+        n = int(rng.integers(1, 40))
+        backup = rng.uniform(0.0, 2.0, size=n)
+        backup[rng.random(n) < 0.3] = np.nan
+        inf = np.full(n, np.inf)
+        res = CheckResult(
+            rng.random(n) < 0.5, inf, rng.uniform(0.0, 6.0, size=n), inf, 1, 1, backup, inf
+        )
+        dir_cost = rng.exponential(size=n)
+        np.testing.assert_array_equal(
+            candidate_costs(dir_cost, res, config=CFG),
+            reference_candidate_costs(dir_cost, res, CFG),
+        )

@@ -215,14 +215,43 @@ def direction_speeds(
     to ``away_speed_mps`` from ``away_angles_deg[1]`` on (linear in the cosine): the
     vehicle turns round where it is. Toward the goal the speed is ``cruise_mps``.
     """
-    d_xy = dirs[:, :2]
     g_xy = np.asarray(goal_dir, dtype=float)[:2]
-    norms = np.linalg.norm(d_xy, axis=1) * float(np.linalg.norm(g_xy))
-    cos = np.where(norms > 1e-9, (d_xy @ g_xy) / np.maximum(norms, 1e-12), 1.0)
+    # the dot products stay numpy's (BLAS), whose last bits a compiled loop may not match
+    dots = dirs[:, :2] @ g_xy
+    g_norm = math.sqrt(float(g_xy.dot(g_xy)))  # np.linalg.norm's arithmetic
     full, away = (math.cos(math.radians(a)) for a in config.away_angles_deg)
-    frac = np.clip((cos - away) / (full - away), 0.0, 1.0)
     slow = min(config.away_speed_mps, cruise_mps)
-    return slow + frac * (cruise_mps - slow)
+    return _away_speeds(dirs, dots, g_norm, full, away, slow, float(cruise_mps))
+
+
+@njit(cache=True)
+def _away_speeds(
+    dirs: np.ndarray,
+    dots: np.ndarray,
+    g_norm: float,
+    cos_full: float,
+    cos_away: float,
+    slow_mps: float,
+    cruise_mps: float,
+) -> np.ndarray:
+    """:func:`direction_speeds` from the horizontal dot products ``dots`` (n,), m/s.
+
+    The horizontal cosine of each direction with the goal's (1 where either is
+    vertical), mapped linearly from ``cos_away`` (``slow_mps``) to ``cos_full``
+    (``cruise_mps``) and clamped between: the numpy code's arithmetic, in its order.
+    """
+    n = dirs.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        norm = math.sqrt(dirs[i, 0] * dirs[i, 0] + dirs[i, 1] * dirs[i, 1]) * g_norm
+        cos = dots[i] / norm if norm > 1e-9 else 1.0
+        frac = (cos - cos_away) / (cos_full - cos_away)
+        if frac < 0.0:
+            frac = 0.0
+        elif frac > 1.0:
+            frac = 1.0
+        out[i] = slow_mps + frac * (cruise_mps - slow_mps)
+    return out
 
 
 def subset_segments(seg: Segments, idx: np.ndarray) -> Segments:

@@ -5,7 +5,10 @@ RTIP.md ("Selection", "No feasible candidate: emergency stop").
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from tubefly.planning.check import CheckResult
 from tubefly.planning.config import PlannerConfig
@@ -24,9 +27,40 @@ def candidate_costs(
     (``check.backup_t_rel`` finite): a stop along it ends inside what was certified
     (replacing RTIP.md's "collision closer than the safe distance is infeasible").
     """
-    late = config.late_collision_weight * (config.sensor_range_m - check.clear_m) ** 2
-    cost = np.where(check.free, dir_cost, dir_cost + late)
-    return np.where(np.isfinite(check.backup_t_rel), cost, np.inf)
+    return _total_costs(
+        np.ascontiguousarray(dir_cost, dtype=np.float64),
+        check.free,
+        check.clear_m,
+        check.backup_t_rel,
+        float(config.late_collision_weight),
+        float(config.sensor_range_m),
+    )
+
+
+@njit(cache=True)
+def _total_costs(
+    dir_cost: np.ndarray,
+    free: np.ndarray,
+    clear_m: np.ndarray,
+    backup_t_rel: np.ndarray,
+    late_weight: float,
+    range_m: float,
+) -> np.ndarray:
+    """:func:`candidate_costs` of the arrays of a :class:`CheckResult`, (n,).
+
+    ``dir_cost`` when free, plus ``late_weight (range_m - clear_m)^2`` when not; inf
+    when the backup does not fit (``backup_t_rel`` not finite).
+    """
+    out = np.empty(dir_cost.shape[0])
+    for i in range(dir_cost.shape[0]):
+        if not math.isfinite(backup_t_rel[i]):
+            out[i] = math.inf
+        elif free[i]:
+            out[i] = dir_cost[i]
+        else:
+            short = range_m - clear_m[i]
+            out[i] = dir_cost[i] + late_weight * (short * short)
+    return out
 
 
 def stop_primitive(t_s: float, state: np.ndarray, config: PlannerConfig) -> Primitive:
