@@ -1046,14 +1046,17 @@ class RtipPlanner:
                 self._checked.append(
                     (subset_segments(cands, sel), res.t_end_rel, res.free & np.isfinite(total))
                 )
-            for i, k in enumerate(idx):
-                cache[k] = (
-                    bool(res.free[i] and np.isfinite(total[i])),
-                    float(total[i]),
-                    float(res.clear_m[i]),
-                    float(res.t_end_rel[i]),
-                    float(res.backup_t_rel[i]),
-                )
+            rows = zip(
+                idx,
+                res.free.tolist(),
+                total.tolist(),
+                res.clear_m.tolist(),
+                res.t_end_rel.tolist(),
+                res.backup_t_rel.tolist(),
+                strict=True,
+            )
+            for k, free, cost, clear, t_end, backup in rows:
+                cache[k] = (free and math.isfinite(cost), cost, clear, t_end, backup)
 
         def first_free(order: list[int]) -> int | None:
             for pos, k in enumerate(order):
@@ -1072,9 +1075,10 @@ class RtipPlanner:
                 out.clear_m, out.t_end_rel, out.backup_rel = cache[k][2:5]
             return out
 
-        order = [int(k) for k in np.argsort(costs, kind="stable")]
+        order = np.argsort(costs, kind="stable").tolist()
         if keep_current:
-            cheaper = [k for k in order if costs[k] < cur_cost]
+            cost_of = costs.tolist()
+            cheaper = [k for k in order if cost_of[k] < cur_cost]
             first = cheaper[: next_size()]
             if with_goal and 0 not in first:
                 first = [0, *first]
@@ -1090,7 +1094,7 @@ class RtipPlanner:
         k = first_free(order)
         self._nothing_free = k is None
         if k is None:
-            finite = [(cache[m][1], m) for m in order if np.isfinite(cache[m][1])]
+            finite = [(cache[m][1], m) for m in order if math.isfinite(cache[m][1])]
             k = min(finite)[1] if finite else None
         return finish(k)
 
