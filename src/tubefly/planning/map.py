@@ -786,18 +786,21 @@ class PlannerMap:
         """
         range_m = float(config.sensor_range_m)  # type: ignore[attr-defined]
         half = 0.5 * math.radians(config.hfov_deg)  # type: ignore[attr-defined]
-        if self._frustum is None:
-            if self._poses:
+        mode = 1 if (self._n_views > 0 and self._depths is not None) else (2 if self._poses else 0)
+        if mode != 2:  # the poses are read in mode 2 only: not gathered every cycle
+            poses = _NO_POSES
+        else:
+            if self._frustum is None:
                 origins = np.array([o for o, _ in self._poses])
                 yaws = np.array([y for _, y in self._poses])
                 self._frustum = (origins, np.cos(yaws), np.sin(yaws))
-            else:
-                self._frustum = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
-        frustum = (*self._frustum, range_m, math.cos(half))
+            poses = self._frustum
+        frustum = (*poses, range_m, math.cos(half))
         views = self._views(range_m)
-        mode = 1 if (self._n_views > 0 and self._depths is not None) else (2 if self._poses else 0)
         return (self._grid.arrays, self.newest_grid.arrays), GRID_CELL_M, views, frustum, mode
 
 
 _NO_DEPTHS = np.full((1, 1, 1), np.nan)
 """The kernels' depth images before the first view."""
+_NO_POSES = (np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+"""The kernels' cloud poses (origins, cos yaw, sin yaw) where they are not read."""
