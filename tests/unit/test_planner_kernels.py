@@ -24,6 +24,7 @@ from tubefly.planning.candidates import (
 )
 from tubefly.planning.check import CheckResult, _pick_samples, _trace_round, check_primitives
 from tubefly.planning.config import PlannerConfig
+from tubefly.planning.guide import cheapest_near, free_cost
 from tubefly.planning.map import PlannerMap
 from tubefly.planning.memory import CloudMemory
 from tubefly.planning.pointgrid import PointGrid, VoxelSet
@@ -612,3 +613,37 @@ def test_candidate_costs_are_the_array_code() -> None:
             candidate_costs(dir_cost, res, config=CFG),
             reference_candidate_costs(dir_cost, res, CFG),
         )
+
+
+def reference_cheapest_near(field, i, j):
+    """The loop of Guide.direction that cheapest_near replaced."""
+    nx, ny = field.shape
+    best, bi, bj = math.inf, -1, -1
+    for a in range(max(i - 2, 0), min(i + 3, nx)):
+        for b in range(max(j - 2, 0), min(j + 3, ny)):
+            if field[a, b] < best:
+                best, bi, bj = float(field[a, b]), a, b
+    return best, bi, bj
+
+
+def reference_free_cost(si, sj, sval, i, j, cell_m):
+    """The array code of Guide.free_cost_at that free_cost replaced."""
+    di, dj = np.abs(si - i), np.abs(sj - j)
+    octile = np.maximum(di, dj) + (math.sqrt(2.0) - 1.0) * np.minimum(di, dj)
+    return float(np.min(sval + cell_m * octile))
+
+
+def test_guide_kernels_are_the_python_code() -> None:
+    rng = np.random.default_rng(14)
+    for _ in range(500):
+        nx, ny = (int(x) for x in rng.integers(1, 30, size=2))
+        field = rng.exponential(size=(nx, ny)) * 10.0
+        field[rng.random((nx, ny)) < 0.4] = np.inf
+        field[rng.random((nx, ny)) < 0.1] = 1.0  # ties: the first in row-major order
+        i, j = (int(x) for x in rng.integers(-4, 34, size=2))
+        assert cheapest_near(field, i, j, 2) == reference_cheapest_near(field, i, j)
+        m = int(rng.integers(1, 200))
+        si, sj = rng.integers(0, nx, size=m), rng.integers(0, ny, size=m)
+        sval = rng.uniform(0.0, 80.0, size=m)
+        cell = float(rng.choice([0.25, 0.3, 0.5]))
+        assert free_cost(si, sj, sval, i, j, cell) == reference_free_cost(si, sj, sval, i, j, cell)

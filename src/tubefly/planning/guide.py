@@ -108,6 +108,39 @@ def descend(cost: np.ndarray, i: int, j: int, n_steps: int) -> tuple[int, int]:
     return i, j
 
 
+@njit(cache=True)
+def cheapest_near(cost: np.ndarray, i: int, j: int, reach: int) -> tuple[float, int, int]:
+    """The least cost within ``reach`` cells of ``(i, j)`` (clipped to the grid), and its cell.
+
+    The first cell of least cost in row-major order; ``(inf, -1, -1)`` when every cell
+    there is inf (or none lies on the grid).
+    """
+    nx, ny = cost.shape
+    best, bi, bj = math.inf, -1, -1
+    for a in range(max(i - reach, 0), min(i + reach + 1, nx)):
+        for b in range(max(j - reach, 0), min(j + reach + 1, ny)):
+            if cost[a, b] < best:
+                best, bi, bj = cost[a, b], a, b
+    return best, bi, bj
+
+
+@njit(cache=True)
+def free_cost(
+    seed_i: np.ndarray, seed_j: np.ndarray, seed_cost: np.ndarray, i: int, j: int, cell_m: float
+) -> float:
+    """The least ``seed_cost + cell_m * octile distance`` from cell ``(i, j)`` to a seed, m.
+
+    :meth:`Guide.free_cost_at` over the sources ``(seed_i, seed_j)`` (int64, at least
+    one): the numpy code's arithmetic, element by element.
+    """
+    best = math.inf
+    for k in range(seed_cost.shape[0]):
+        di, dj = abs(seed_i[k] - i), abs(seed_j[k] - j)
+        octile = max(di, dj) + (_SQRT2 - 1.0) * min(di, dj)
+        best = min(best, seed_cost[k] + cell_m * octile)
+    return best
+
+
 class Guide:
     """The guidance direction of one planner (:mod:`tubefly.planning.guide`).
 
@@ -190,9 +223,7 @@ class Guide:
         si, sj, sval = self._seeds
         if sval.size == 0:
             return math.inf
-        di, dj = np.abs(si - i), np.abs(sj - j)
-        octile = np.maximum(di, dj) + (_SQRT2 - 1.0) * np.minimum(di, dj)
-        return float(np.min(sval + self.cell_m * octile))
+        return free_cost(si, sj, sval, i, j, self.cell_m)
 
     def due(self, t_s: float) -> bool:
         """Whether the next :meth:`direction` at ``t_s`` recomputes the field."""
@@ -221,23 +252,20 @@ class Guide:
         j = int((p[1] - self._origin[1]) // c)
         # the vehicle's cell may be blocked on the grid (within a cell of the buffer):
         # start from the cheapest reachable cell next to it
-        best, bi, bj = math.inf, -1, -1
-        for a in range(max(i - 2, 0), min(i + 3, nx)):
-            for b in range(max(j - 2, 0), min(j + 3, ny)):
-                if field[a, b] < best:
-                    best, bi, bj = float(field[a, b]), a, b
-        if not np.isfinite(best):
+        best, bi, bj = cheapest_near(field, i, j, 2)
+        if not math.isfinite(best):
             return None
         if 0 <= i < nx and 0 <= j < ny and field[i, j] <= self.free_cost_at(i, j) + 1e-6:
             return None  # the map does not lengthen the way: the straight line
         si, sj = descend(field, bi, bj, max(round(self.lookahead_m / c), 1))
         target = self._origin + (np.array([si, sj]) + 0.5) * c
         d_xy = target - p[:2]
-        n_xy = float(np.linalg.norm(d_xy))
+        # the norms as np.linalg.norm computes them (sqrt of the dot product)
+        n_xy = math.sqrt(float(d_xy.dot(d_xy)))
         if n_xy < 0.5 * c:
             return None
         to_goal = self.goal - p
-        d_goal = float(np.linalg.norm(to_goal))
+        d_goal = math.sqrt(float(to_goal.dot(to_goal)))
         dz = float(to_goal[2]) * min(1.0, n_xy / max(d_goal, 1e-9))
         v = np.array([d_xy[0], d_xy[1], dz])
-        return v / float(np.linalg.norm(v))
+        return v / math.sqrt(float(v.dot(v)))
