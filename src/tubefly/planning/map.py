@@ -590,7 +590,8 @@ class PlannerMap:
             self._depths = np.full((self.max_views, *view.depth.shape), np.nan)
             self._focal, self._range = float(view.focal_px), float(view.max_range_m)
         if self._last_view is not None and self._n_views > 0:
-            moved = float(np.linalg.norm(origin - self._last_view[0]))
+            step = origin - self._last_view[0]
+            moved = math.sqrt(float(step.dot(step)))  # np.linalg.norm's arithmetic
             turned = abs(math.remainder(yaw - self._last_view[1], 2.0 * math.pi))
             if moved < self.view_min_motion_m and turned < self.view_min_turn_rad:
                 # too close to the last kept view: it replaces that one (the newest

@@ -883,7 +883,7 @@ class PathStop:
     def along(cls, base: Primitive, t0_s: float, *, a_stop: float, j_max: float) -> PathStop:
         """Stop along ``base`` from ``t0_s`` (s) at ``a_stop`` (m/s^2) and ``j_max``."""
         st = base.state(t0_s)
-        u0 = float(np.linalg.norm(st[1]))
+        u0 = math.sqrt(float(st[1].dot(st[1])))  # np.linalg.norm's arithmetic
         a_t0 = float(st[1] @ st[2]) / u0 if u0 > 1e-9 else 0.0
         seg = base.segments
         rows, arc, sig = _stop_along(
@@ -915,7 +915,7 @@ class PathStop:
         s, u, du, ddu = self._speed(t_s)
         sig = float(np.interp(s, self.arc_m, self.sigma_s))
         b = self.base.state(self.base.t0_s + sig)
-        sp = max(float(np.linalg.norm(b[1])), 1e-9)
+        sp = max(math.sqrt(float(b[1].dot(b[1]))), 1e-9)  # np.linalg.norm's arithmetic
         s1 = u / sp
         s2 = (du - float(b[1] @ b[2]) / sp * s1 * s1) / sp
         out = np.empty((4, 3))
@@ -928,7 +928,7 @@ class PathStop:
         # 500 m/s^3 while the acceleration changed at 30 m/s^3, and the attitude loop,
         # fed 70 rad/s of desired rate, lost the vehicle (thicket, seed 33, steps wind).
         # A feed-forward only: capped at STOP_JERK_FEEDFORWARD_MAX
-        norm = float(np.linalg.norm(out[3]))
+        norm = math.sqrt(float(out[3].dot(out[3])))
         if norm > STOP_JERK_FEEDFORWARD_MAX:
             out[3] *= STOP_JERK_FEEDFORWARD_MAX / norm
         return out

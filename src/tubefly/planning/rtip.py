@@ -224,6 +224,11 @@ from tubefly.types import Reference, State
 # ========================================================================== kernels
 
 
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 1-D float vector, by its arithmetic (sqrt of v . v), faster."""
+    return math.sqrt(float(v.dot(v)))
+
+
 @njit(cache=True)
 def _plan_samples(
     t: np.ndarray,
@@ -597,8 +602,10 @@ class RtipPlanner:
             self.memory.add(t_s, points_world, np.asarray(est.position), yaw, view=view)
         else:
             self.memory.add(t_s, points_world, np.asarray(est.position), yaw)
-        shifted = self._shift_if_jumped(t_s, est)
         state = self.reference_state(t_s)
+        shifted = self._shift_if_jumped(t_s, est, state[0])
+        if shifted:
+            state = self.reference_state(t_s)
         replanned = False
         search = _Search()
         blocked = False
@@ -609,7 +616,7 @@ class RtipPlanner:
             self._counts["backup_stops"] += 1
             if self._toward is not None and self.config.guide_block_s > 0.0 and not layer_can_thin:
                 ahead = np.array([self._toward[0], self._toward[1], 0.0])
-                n_a = float(np.linalg.norm(ahead))
+                n_a = _norm(ahead)
                 if n_a > 1e-9:
                     spot = state[0] + ahead / n_a * self.config.guide_block_ahead_m
                     self._blocked_spots.append((t_s + self.config.guide_block_s, spot))
@@ -631,15 +638,14 @@ class RtipPlanner:
                 replanned, search, blocked = self._replan(
                     t_s, state, est, buffer_m, force_replan or shifted
                 )
-        v_now = self.reference_state(t_s)[1]
-        self._set_yaw(t_s, v_now)
+        self._set_yaw(t_s, self.reference_state(t_s))
         if replanned:
             self._counts["replans"] += 1
         cruising = self.status is PlannerStatus.CRUISE
         prim = self.primitive
         direction = prim.direction.copy() if cruising else np.zeros(3)
         goal_dir = self.goal - state[0]
-        gn = float(np.linalg.norm(goal_dir))
+        gn = _norm(goal_dir)
         detour = cruising and (gn == 0.0 or float(direction @ goal_dir) / gn < 1.0 - 1e-9)
         report = PlanReport(
             t_s=float(t_s),
@@ -669,8 +675,8 @@ class RtipPlanner:
         return self._prims[max(k, 0)].state(t_s)
 
     # -------------------------------------------------------------- the steps
-    def _shift_if_jumped(self, t_s: float, est: State) -> bool:
-        """RTIP.md: if the estimate is > 0.5 m from the reference, shift by the jump.
+    def _shift_if_jumped(self, t_s: float, est: State, p_ref: np.ndarray) -> bool:
+        """RTIP.md: if the estimate is > 0.5 m from the reference ``p_ref``, shift by the jump.
 
         The committed plan (and its backup) moves with it. Not during the take-off (not
         part of R-TIP): the vehicle may still sit on the ground while the climb begins,
@@ -678,9 +684,8 @@ class RtipPlanner:
         """
         if self.status is PlannerStatus.TAKEOFF:
             return False
-        p_ref = self.reference_state(t_s)[0]
         delta = np.asarray(est.position, dtype=float) - p_ref
-        if float(np.linalg.norm(delta)) <= self.config.shift_threshold_m:
+        if _norm(delta) <= self.config.shift_threshold_m:
             return False
         future = [(f, p) for f, p in zip(self._from, self._prims, strict=True) if f > t_s]
         self._push(t_s, self.primitive.translated(delta))
@@ -702,10 +707,10 @@ class RtipPlanner:
         prim = self.primitive
         if self.status is not PlannerStatus.CRUISE or not isinstance(prim, Primitive):
             return False
-        speed = float(np.linalg.norm(state[1]))
+        speed = _norm(state[1])
         if speed < 1e-3:
             return False
-        d_goal = float(np.linalg.norm(self.goal - state[0]))
+        d_goal = _norm(self.goal - state[0])
         a_t = float(state[1] @ state[2]) / speed
         if (
             stopping_distance_along(speed, a_t, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
@@ -736,7 +741,7 @@ class RtipPlanner:
         cfg = self.config
         p = state[0]
         to_goal = self.goal - p
-        d_goal = float(np.linalg.norm(to_goal))
+        d_goal = _norm(to_goal)
         g = to_goal / max(d_goal, 1e-9)
         if self._guide is not None:  # the way round what the map holds (guide.py)
             pts = None
@@ -753,16 +758,20 @@ class RtipPlanner:
                 g = guided
         self._toward = g
         yaw_cam = float(yaw_of(np.asarray(est.quat, dtype=float)))
-        dirs = sample_directions(yaw_cam, cfg)
+        sampled = sample_directions(yaw_cam, cfg)
         goal_dir = goal_candidate(g, yaw_cam, cfg)
         with_goal = goal_dir is not None
-        if goal_dir is not None:
-            dirs = np.vstack([goal_dir[None, :], dirs])
         current = self.primitive
-        if isinstance(current, Primitive) and current.kind == "cruise":
-            # the current direction too (not in RTIP.md): from a state on its profile the
-            # same velocity change continues it exactly, so extending it steps no jerk
-            dirs = np.vstack([dirs, current.direction[None, :]])
+        # the current direction too (not in RTIP.md): from a state on its profile the
+        # same velocity change continues it exactly, so extending it steps no jerk
+        with_current = isinstance(current, Primitive) and current.kind == "cruise"
+        n_sampled = len(sampled)
+        dirs = np.empty((int(with_goal) + n_sampled + int(with_current), 3))
+        dirs[int(with_goal) : int(with_goal) + n_sampled] = sampled
+        if goal_dir is not None:
+            dirs[0] = goal_dir
+        if with_current:
+            dirs[-1] = current.direction
         costs = direction_costs(dirs, g, self._last_dir, cfg)
         if with_goal:
             costs[0] = 0.0
@@ -791,7 +800,7 @@ class RtipPlanner:
         # uncertified stop of a plan whose backup is certified
         plan_buffer = min(buffer_m, self._cert_buffer_m)
         plan_ok = self.plan_clear(t_s, plan_buffer - cfg.map_noise_tolerance_m, newest_only=True)
-        flown = float(np.linalg.norm(p - self._adopted_p))
+        flown = _norm(p - self._adopted_p)
         keep_ok = (
             not force
             and plan_ok
@@ -816,7 +825,7 @@ class RtipPlanner:
         )
         # nothing can be committed to at these speeds while moving: the same directions,
         # slower (a slower candidate's backup needs less certified length)
-        speed = float(np.linalg.norm(state[1]))
+        speed = _norm(state[1])
         tried = speeds
         for factor in cfg.slow_factors if speed >= cfg.slow_min_speed_mps else ():
             if search.chosen is not None:
@@ -876,7 +885,7 @@ class RtipPlanner:
 
     def _at_rest(self, t_s: float, state: np.ndarray) -> bool:
         """Whether the reference rests at the end of the primitive in force."""
-        return t_s >= self.primitive.end_s and float(np.linalg.norm(state[1])) < 1e-3
+        return t_s >= self.primitive.end_s and _norm(state[1]) < 1e-3
 
     def _observed_margin(self, buffer_m: float) -> float:
         """The disc around a sample that must be seen free for it to be observed, m."""
@@ -893,7 +902,7 @@ class RtipPlanner:
         """
         cfg = self.config
         prim = self.primitive
-        if float(np.linalg.norm(state[1])) < 1e-3 or not isinstance(prim, Primitive):
+        if _norm(state[1]) < 1e-3 or not isinstance(prim, Primitive):
             return False
         stop = PathStop.along(prim, t_s, a_stop=cfg.a_stop_mps2, j_max=cfg.j_stop_mps3)
         end_rel = stop.sigma_at(stop.end_s)
@@ -942,7 +951,7 @@ class RtipPlanner:
         cfg = self.config
         current = self.primitive
         options: list[tuple[float, Primitive | PathStop]] = []
-        if float(np.linalg.norm(state[1])) > 1e-3:
+        if _norm(state[1]) > 1e-3:
             if isinstance(current, PathStop):  # go on decelerating along it
                 options.append((self._stop_room(current, t_s, buffer_m), current))
             elif current.kind == "cruise":
@@ -1109,8 +1118,10 @@ class RtipPlanner:
             del self._from[:-_HISTORY], self._prims[:-_HISTORY]
             self._from[0] = -math.inf
 
-    def _set_yaw(self, t_s: float, velocity: np.ndarray) -> None:
+    def _set_yaw(self, t_s: float, ref_state: np.ndarray) -> None:
         """Yaw toward the motion (RTIP.md); when stuck at rest on a stop, scan.
+
+        ``ref_state``: the reference state at ``t_s`` (:meth:`reference_state`).
 
         Scanning (not in RTIP.md): at rest after a stop with every candidate blocked,
         R-TIP would wait forever, as its candidates only span the field of view;
@@ -1119,7 +1130,7 @@ class RtipPlanner:
         """
         cfg = self.config
         yaw_now, _ = self._yaws[-1].at(t_s)
-        ref_state = self.reference_state(t_s)
+        velocity = ref_state[1]
         stuck = self._stuck(t_s, ref_state)
         p = ref_state[0]
         to_goal = self.goal - p
@@ -1127,8 +1138,8 @@ class RtipPlanner:
         goal_heading = math.atan2(toward[1], toward[0])
         turn = (
             self.status is PlannerStatus.CRUISE
-            and float(np.linalg.norm(velocity)) < 1e-3
-            and float(np.linalg.norm(to_goal)) < cfg.sensor_range_m
+            and _norm(velocity) < 1e-3
+            and _norm(to_goal) < cfg.sensor_range_m
             # well into the view, not to its edge (where the estimate's noise keeps it out)
             and abs(wrap_angle(goal_heading - yaw_now)) > 0.5 * math.radians(cfg.hfov_deg) - 0.2
         )
