@@ -469,6 +469,16 @@ def test_velocity_change_fast_path_is_the_general_one() -> None:
         ref = general_velocity_change(p0, v0, a0, 3.0 * dirs, lim)
         np.testing.assert_array_equal(cand.p, ref.p)
         np.testing.assert_array_equal(cand.t, ref.t)
+        # one speed per direction (the planner's batch kernel)
+        speeds = rng.uniform(0.0, 6.0, size=n)
+        cand = build_candidates(state, dirs, CFG, speed_mps=speeds)
+        ref = general_velocity_change(p0, v0, a0, speeds[:, None] * dirs, lim)
+        for a, b in zip(
+            (cand.t, cand.p, cand.v, cand.a, cand.j),
+            (ref.t, ref.p, ref.v, ref.a, ref.j),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(a, b)
         u, acc = float(rng.uniform(0, 6)), float(rng.normal() * 5)
         stop = AxisLimits(j_max=CFG.j_stop_mps3, a_max=CFG.a_stop_mps2)
         d = general_velocity_change(0.0, u, acc, 0.0, stop).p[-1]

@@ -174,6 +174,16 @@ def build_candidates(
     :func:`approach_speed`) or one per direction (:func:`direction_speeds`).
     """
     speed = config.v_max_mps if speed_mps is None else np.asarray(speed_mps, dtype=float)
+    fast = state.shape[1:] == (3,) and dirs.shape[1:] == (3,) and state.flags.c_contiguous
+    if fast and np.ndim(speed) == 1 and len(speed) == len(dirs) and dirs.dtype == np.float64:
+        # one speed per direction (the planner's case): the whole batch in one kernel
+        return Segments(
+            *_speed_batch(
+                state[0], state[1], state[2], np.ascontiguousarray(dirs), speed,
+                config.j_max_mps3, config.a_max_mps2, config.j_soft_mps3,
+                config.soft_dv_fraction * config.v_max_mps,
+            )
+        )  # fmt: skip
     vf = (speed[:, None] if np.ndim(speed) == 1 else speed) * dirs
     if state.shape[1:] != (3,) or vf.shape[1:] != (3,) or not state.flags.c_contiguous:
         return velocity_change_segments(state[0], state[1], state[2], vf, limits=config.limits)
@@ -185,6 +195,38 @@ def build_candidates(
         config.soft_dv_fraction * config.v_max_mps,
     )  # fmt: skip
     return Segments(*(x.reshape(n, 3, 4) for x in out))
+
+
+@njit(cache=True)
+def _speed_batch(
+    p0: np.ndarray,
+    v0: np.ndarray,
+    a0: np.ndarray,
+    dirs: np.ndarray,
+    speeds: np.ndarray,
+    j_max: float,
+    a_max: float,
+    j_soft: float,
+    soft_dv: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`build_candidates` with one speed per direction: ``(t, p, v, a, j)`` (n, 3, 4).
+
+    The terminal velocities ``speeds[i] * dirs[i]`` ((n,) m/s, (n, 3) unit), then
+    :func:`~tubefly.planning.primitives.velocity_change_flat` from ``(p0, v0, a0)``.
+    """
+    n = dirs.shape[0]
+    vf = np.empty(3 * n)
+    for i in range(n):
+        for k in range(3):
+            vf[3 * i + k] = speeds[i] * dirs[i, k]
+    t, p, v, a, j = velocity_change_flat(p0, v0, a0, vf, 3 * n, j_max, a_max, j_soft, soft_dv)
+    return (
+        t.reshape((n, 3, 4)),
+        p.reshape((n, 3, 4)),
+        v.reshape((n, 3, 4)),
+        a.reshape((n, 3, 4)),
+        j.reshape((n, 3, 4)),
+    )
 
 
 def approach_speed(goal_distance_m: float, config: PlannerConfig) -> float:
