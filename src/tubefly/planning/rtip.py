@@ -369,6 +369,11 @@ class RtipPlanner:
         lo = np.full(3, -np.inf) if fence is None else np.asarray(fence[0], dtype=float)
         hi = np.full(3, np.inf) if fence is None else np.asarray(fence[1], dtype=float)
         self._box = (lo.reshape(3).copy(), hi.reshape(3).copy())
+        # the last fence_for: (buffer, floor buffer) -> (lo, hi), not to be modified
+        self._fence_memo: tuple[tuple[float, float] | None, tuple[np.ndarray, np.ndarray]] = (
+            None,
+            self._box,
+        )
         self._guide = (
             Guide(
                 self.goal,
@@ -471,9 +476,13 @@ class RtipPlanner:
         """
         lo, hi = self._box
         b = float(buffer_m)
+        key = (b, self._floor_buffer_m)
+        if self._fence_memo[0] == key:  # asked a few times a cycle, with one buffer
+            return self._fence_memo[1]
         floor = max(self.config.z_min_m, b, lo[2] + b, self._floor_buffer_m)
         flo = np.array([lo[0] + b, lo[1] + b, floor])
         fhi = np.array([hi[0] - b, hi[1] - b, min(self.config.z_max_m, hi[2] - b)])
+        self._fence_memo = (key, (flo, fhi))
         return flo, fhi
 
     def plan_clear(self, t_s: float, buffer_m: float, *, newest_only: bool = False) -> bool:
@@ -1084,7 +1093,7 @@ class RtipPlanner:
                 out.clear_m, out.t_end_rel, out.backup_rel = cache[k][2:5]
             return out
 
-        order = np.argsort(costs, kind="stable").tolist()
+        order = costs.argsort(kind="stable").tolist()
         if keep_current:
             cost_of = costs.tolist()
             cheaper = [k for k in order if cost_of[k] < cur_cost]
