@@ -827,7 +827,8 @@ class RtipPlanner:
             )
         # starting inside the buffer (a point that came closer than it, within the
         # tolerance above, or a vehicle shifted there): candidates may not get closer
-        start_clear = float(self.memory.distance(p[None, :], buffer_m + 1.0)[0])
+        # (capped at buffer + 0.5 m: from there on the buffer is kept whatever the distance)
+        start_clear = float(self.memory.distance(p[None, :], buffer_m + 0.5)[0])
         check_buffer = min(buffer_m, max(start_clear - 1e-3, 0.0))
         search = self._search(
             cands, costs, with_goal, keep_ok, cur_cost, check_buffer, length, min_clear
