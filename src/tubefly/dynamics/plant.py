@@ -34,7 +34,105 @@ P_MASS, P_KF, P_KAPPA, P_WMAX, P_IDLE, P_TAU, P_EFF = range(7)
 N_SCALARS = P_EFF + 4
 
 
-@njit(cache=True, inline="always")  # inlined into rk4_step: no per-call reference counts
+@njit(cache=True, inline="always")
+def _esc_set_point(throttle: float, w_max: float, idle: float) -> float:
+    """Rotor speed the ESC drives toward (rad/s), affine in the throttle clipped to [0, 1]."""
+    if throttle < 0.0:  # saturation at 0 and 1 (a NaN passes through, to be caught)
+        throttle = 0.0
+    elif throttle > 1.0:
+        throttle = 1.0
+    return w_max * (idle + (1.0 - idle) * throttle)
+
+
+@njit(cache=True, inline="always")
+def _constants(
+    throttle: np.ndarray,
+    disturbance: np.ndarray,
+    scalars: np.ndarray,
+    inertia: np.ndarray,
+    inertia_inv: np.ndarray,
+    drag: np.ndarray,
+    motor_xy: np.ndarray,
+    spin: np.ndarray,
+) -> tuple:
+    """What the derivative holds fixed over a step, as one tuple of 46 floats.
+
+    Per rotor i: k_f eff_i, its arm y_i and x_i, spin_i kappa; then the mass, J and J^-1
+    (row by row), the drag, the disturbance, the ESC's lag and the four ESC set points.
+    Floats in a tuple need no reference counts; the nine arrays they come from cost two
+    atomic operations each on every evaluation of the derivative.
+    """
+    k_f, kappa = scalars[P_KF], scalars[P_KAPPA]
+    w_max, idle = scalars[P_WMAX], scalars[P_IDLE]
+    J, Ji, m = inertia, inertia_inv, motor_xy
+    return (
+        k_f * scalars[P_EFF], m[0, 1], m[0, 0], spin[0] * kappa,
+        k_f * scalars[P_EFF + 1], m[1, 1], m[1, 0], spin[1] * kappa,
+        k_f * scalars[P_EFF + 2], m[2, 1], m[2, 0], spin[2] * kappa,
+        k_f * scalars[P_EFF + 3], m[3, 1], m[3, 0], spin[3] * kappa,
+        scalars[P_MASS],
+        J[0, 0], J[0, 1], J[0, 2], J[1, 0], J[1, 1], J[1, 2], J[2, 0], J[2, 1], J[2, 2],
+        Ji[0, 0], Ji[0, 1], Ji[0, 2], Ji[1, 0], Ji[1, 1], Ji[1, 2], Ji[2, 0], Ji[2, 1], Ji[2, 2],
+        drag[0], drag[1], drag[2],
+        disturbance[0], disturbance[1], disturbance[2],
+        scalars[P_TAU],
+        _esc_set_point(throttle[0], w_max, idle),
+        _esc_set_point(throttle[1], w_max, idle),
+        _esc_set_point(throttle[2], w_max, idle),
+        _esc_set_point(throttle[3], w_max, idle),
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _derivative_rows(src: np.ndarray, r: int, dst: np.ndarray, q: int, c: tuple) -> None:
+    """dst[q] = f(src[r]): the time derivative of the 17-state, eqs. (17)-(21).
+
+    ``c``: :func:`_constants` (throttle held). Written with scalars only (no
+    temporaries): this is the innermost loop.
+    """
+    qw, qx, qy, qz = src[r, 6], src[r, 7], src[r, 8], src[r, 9]
+    vx, vy, vz = src[r, 3], src[r, 4], src[r, 5]
+    wx, wy, wz = src[r, 10], src[r, 11], src[r, 12]
+    thrust = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(4):
+        w_i = src[r, 13 + i]
+        f = c[4 * i] * w_i * w_i  # eq. (21), truth: k_f w_i^2
+        thrust += f
+        mx += c[4 * i + 1] * f
+        my -= c[4 * i + 2] * f
+        mz -= c[4 * i + 3] * f
+    # (17)-(18): r_ddot = (1/m) q (x) [0, 0, T] (x) q* - c |r_dot| r_dot - g + d
+    a_t = thrust / c[16]
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    dst[q, 0] = vx
+    dst[q, 1] = vy
+    dst[q, 2] = vz
+    dst[q, 3] = a_t * 2.0 * (qx * qz + qw * qy) - c[35] * speed * vx + c[38]
+    dst[q, 4] = a_t * 2.0 * (qy * qz - qw * qx) - c[36] * speed * vy + c[39]
+    dst[q, 5] = a_t * (1.0 - 2.0 * (qx * qx + qy * qy)) - c[37] * speed * vz + c[40] - GRAVITY_MPS2
+    # (20): q_dot = 1/2 q (x) [0, omega]
+    dst[q, 6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dst[q, 7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dst[q, 8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dst[q, 9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    # (19): omega_dot = J^-1 (M - omega x J omega)
+    jx = c[17] * wx + c[18] * wy + c[19] * wz
+    jy = c[20] * wx + c[21] * wy + c[22] * wz
+    jz = c[23] * wx + c[24] * wy + c[25] * wz
+    tx = mx - (wy * jz - wz * jy)
+    ty = my - (wz * jx - wx * jz)
+    tz = mz - (wx * jy - wy * jx)
+    for i in range(3):
+        dst[q, 10 + i] = c[26 + 3 * i] * tx + c[27 + 3 * i] * ty + c[28 + 3 * i] * tz
+    # ESC: first-order lag of rotor speed toward its affine-in-throttle set point
+    for i in range(4):
+        dst[q, 13 + i] = (c[42 + i] - src[r, 13 + i]) / c[41]
+
+
+@njit(cache=True)
 def derivative_into(
     x: np.ndarray,
     throttle: np.ndarray,
@@ -47,65 +145,10 @@ def derivative_into(
     spin: np.ndarray,
     dx: np.ndarray,
 ) -> None:
-    """Write the time derivative of the 17-state into dx, eqs. (17)-(21), throttle held.
-
-    Written with scalars only (no temporaries): this is the innermost loop.
-    """
-    mass = scalars[P_MASS]
-    k_f = scalars[P_KF]
-    kappa = scalars[P_KAPPA]
-    w_max = scalars[P_WMAX]
-    idle = scalars[P_IDLE]
-    tau = scalars[P_TAU]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    vx, vy, vz = x[3], x[4], x[5]
-    wx, wy, wz = x[10], x[11], x[12]
-    thrust = 0.0
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
-    for i in range(4):
-        f = k_f * scalars[P_EFF + i] * x[13 + i] * x[13 + i]  # eq. (21), truth: k_f w_i^2
-        thrust += f
-        mx += motor_xy[i, 1] * f
-        my -= motor_xy[i, 0] * f
-        mz -= spin[i] * kappa * f
-    # (17)-(18): r_ddot = (1/m) q (x) [0, 0, T] (x) q* - c |r_dot| r_dot - g + d
-    a_t = thrust / mass
-    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-    dx[0] = vx
-    dx[1] = vy
-    dx[2] = vz
-    dx[3] = a_t * 2.0 * (qx * qz + qw * qy) - drag[0] * speed * vx + disturbance[0]
-    dx[4] = a_t * 2.0 * (qy * qz - qw * qx) - drag[1] * speed * vy + disturbance[1]
-    dx[5] = (
-        a_t * (1.0 - 2.0 * (qx * qx + qy * qy))
-        - drag[2] * speed * vz
-        + disturbance[2]
-        - GRAVITY_MPS2
-    )
-    # (20): q_dot = 1/2 q (x) [0, omega]
-    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
-    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    # (19): omega_dot = J^-1 (M - omega x J omega)
-    jx = inertia[0, 0] * wx + inertia[0, 1] * wy + inertia[0, 2] * wz
-    jy = inertia[1, 0] * wx + inertia[1, 1] * wy + inertia[1, 2] * wz
-    jz = inertia[2, 0] * wx + inertia[2, 1] * wy + inertia[2, 2] * wz
-    tx = mx - (wy * jz - wz * jy)
-    ty = my - (wz * jx - wx * jz)
-    tz = mz - (wx * jy - wy * jx)
-    for i in range(3):
-        dx[10 + i] = inertia_inv[i, 0] * tx + inertia_inv[i, 1] * ty + inertia_inv[i, 2] * tz
-    # ESC: first-order lag of rotor speed toward its affine-in-throttle set point
-    for i in range(4):
-        u = throttle[i]
-        if u < 0.0:  # saturation at 0 and 1 (a NaN passes through, to be caught)
-            u = 0.0
-        elif u > 1.0:
-            u = 1.0
-        dx[13 + i] = (w_max * (idle + (1.0 - idle) * u) - x[13 + i]) / tau
+    """Write the time derivative of the 17-state into dx, eqs. (17)-(21), throttle held."""
+    c = _constants(throttle, disturbance, scalars, inertia, inertia_inv, drag, motor_xy, spin)
+    n = x.shape[0]
+    _derivative_rows(x.reshape((1, n)), 0, dx.reshape((1, n)), 0, c)
 
 
 @njit(cache=True)
@@ -138,23 +181,26 @@ def rk4_step(
     ground's reaction. ``work`` is a (5, 17) scratch array.
     """
     n = x.shape[0]
-    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-    p, J, J_inv, c = scalars, inertia, inertia_inv, drag
-    derivative_into(x, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k1)
+    c = _constants(throttle, disturbance, scalars, inertia, inertia_inv, drag, motor_xy, spin)
+    # rows of work: k1, k2, k3, k4, then the state each is evaluated at
     for i in range(n):
-        xs[i] = x[i] + 0.5 * dt * k1[i]
-    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k2)
+        work[4, i] = x[i]
+    _derivative_rows(work, 4, work, 0, c)
     for i in range(n):
-        xs[i] = x[i] + 0.5 * dt * k2[i]
-    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k3)
+        work[4, i] = x[i] + 0.5 * dt * work[0, i]
+    _derivative_rows(work, 4, work, 1, c)
     for i in range(n):
-        xs[i] = x[i] + dt * k3[i]
-    derivative_into(xs, throttle, disturbance, p, J, J_inv, c, motor_xy, spin, k4)
-    grounded = on_ground(x, k1)
+        work[4, i] = x[i] + 0.5 * dt * work[1, i]
+    _derivative_rows(work, 4, work, 2, c)
+    for i in range(n):
+        work[4, i] = x[i] + dt * work[2, i]
+    _derivative_rows(work, 4, work, 3, c)
+    # on_ground(x, k1): resting on the ground, not accelerating or moving upward
+    grounded = x[2] <= 0.0 and work[0, 5] <= 0.0 and x[5] <= 0.0
     for i in range(3):
-        accel[i] = 0.0 if grounded else k1[3 + i]
+        accel[i] = 0.0 if grounded else work[0, 3 + i]
     for i in range(n):
-        x[i] += (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        x[i] += (dt / 6.0) * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
     qn = math.sqrt(x[6] ** 2 + x[7] ** 2 + x[8] ** 2 + x[9] ** 2)
     for i in range(6, 10):
         x[i] /= qn
