@@ -517,6 +517,22 @@ def test_reference_is_continuous_across_replans() -> None:
     assert fl.position[:, 2].min() >= CFG.z_min_m and fl.position[:, 2].max() <= CFG.z_max_m
 
 
+def test_reference_rows_are_the_references_of_their_times() -> None:
+    """The compiled loop's table of control-tick references, bit for bit ``reference``."""
+    rng = np.random.default_rng(3)
+    poles = random_forest(rng, n_poles=40, x_range_m=(5.0, 25.0), y_range_m=(-5.0, 5.0))
+    pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([35.0, 0.0, 1.5]))
+    fly_synthetic(pl, poles, duration_s=4.0, buffer_m=BUFFER, control_hz=500)
+    assert pl.counters.replans > 10
+    times = np.arange(0, 2200) * 0.002  # the take-off, the cruise and beyond the last plan
+    rows = np.empty((len(times), 17))
+    pl.reference_rows(times, rows)
+    for t, row in zip(times, rows, strict=True):
+        r = pl.reference(float(t))
+        expected = [*r.position, *r.velocity, *r.acceleration, *r.jerk, *r.snap]
+        assert row.tolist() == [*expected, r.yaw, r.yaw_rate]
+
+
 def test_an_estimate_jump_above_half_a_metre_shifts_the_reference() -> None:
     pl, t = planner_at_speed(CFG, t_run=1.0)
     before = pl.reference(t)

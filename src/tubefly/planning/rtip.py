@@ -464,6 +464,20 @@ class RtipPlanner:
             yaw_rate=yaw_rate,
         )
 
+    def reference_rows(self, times_s: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`reference` at each of ``times_s`` (s) into the rows of ``out`` ((n, 17)).
+
+        A row: position, velocity, acceleration, jerk, snap (3 each, W), yaw, yaw rate (the
+        compiled controller step's layout). The same values as :meth:`reference`, without
+        a :class:`~tubefly.types.Reference` per control tick.
+        """
+        for row, t in zip(out, times_s.tolist(), strict=True):
+            k = bisect.bisect_right(self._from, t) - 1
+            row[0:12] = self._prims[max(k, 0)].state(t).reshape(12)
+            row[12:15] = 0.0
+            ky = bisect.bisect_right(self._yaw_from, t) - 1
+            row[15], row[16] = self._yaws[max(ky, 0)].at(t)
+
     def fence_for(self, buffer_m: float) -> tuple[np.ndarray, np.ndarray]:
         """The box planned positions must stay in with buffer ``buffer_m`` (m), m, W.
 

@@ -400,6 +400,9 @@ class CompiledLoop:
             track, par, start = mission
             mission_table(track, par, start, np.arange(k, last + 1, ctrl) * dt, table)
             return table
+        if hasattr(source, "reference_rows"):  # the planner: rows without Reference objects
+            source.reference_rows(np.arange(k, last + 1, ctrl) * dt, table)
+            return table
         for row, tick in zip(table, ticks, strict=True):
             r = source.reference(tick * dt)
             row[0:3] = r.position
