@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import heapq
 import math
 
 import numpy as np
 import pytest
+from numba import njit
 
-from tubefly.planning.guide import Guide, cost_to_go, descend, rasterize_blocked
+from tubefly.planning.guide import _SQRT2, Guide, cost_to_go, descend, rasterize_blocked
 
 BOX = (np.array([-5.0, -10.0, 0.0]), np.array([60.0, 10.0, 5.0]))
 
@@ -92,3 +94,64 @@ def test_the_closed_form_free_cost_is_the_dijkstra_on_the_empty_grid() -> None:
         rng.integers(0, free.shape[0], 60), rng.integers(0, free.shape[1], 60), strict=True
     ):
         assert g.free_cost_at(int(i), int(j)) == pytest.approx(free[i, j], rel=1e-12, abs=1e-12)
+
+
+@njit(cache=True)
+def cost_to_go_heapq(blocked: np.ndarray, seed: np.ndarray, cell_m: float) -> np.ndarray:
+    """cost_to_go as it was: a heapq of (cost, cell) tuples, stale entries skipped.
+
+    Dijkstra on the 8-connected grid of free cells (a diagonal step costs sqrt 2 cells,
+    and may not cut the corner of a blocked cell); ``seed`` holds each source cell's
+    starting cost (inf elsewhere): the goal's cell 0, the window's edge its straight
+    distance to the goal. inf where no seed is reachable. Hand-written: scipy's csgraph
+    would need the grid's graph built for every call.
+    """
+    nx, ny = blocked.shape
+    cost = np.full((nx, ny), np.inf)
+    heap = [(0.0, 0)]
+    heap.pop()
+    for i in range(nx):
+        for j in range(ny):
+            if blocked[i, j] == 0 and seed[i, j] < np.inf:
+                cost[i, j] = seed[i, j]
+                heapq.heappush(heap, (seed[i, j], i * ny + j))
+    while len(heap) > 0:
+        c, idx = heapq.heappop(heap)
+        i, j = idx // ny, idx % ny
+        if c > cost[i, j]:
+            continue
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                if di == 0 and dj == 0:
+                    continue
+                a, b = i + di, j + dj
+                if a < 0 or b < 0 or a >= nx or b >= ny or blocked[a, b] != 0:
+                    continue
+                if di != 0 and dj != 0 and (blocked[i + di, j] != 0 or blocked[i, j + dj] != 0):
+                    continue
+                step = cell_m * (_SQRT2 if di != 0 and dj != 0 else 1.0)
+                if c + step < cost[a, b]:
+                    cost[a, b] = c + step
+                    heapq.heappush(heap, (c + step, a * ny + b))
+    return cost
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cost_to_go_is_the_heapq_version_bit_for_bit(seed: int) -> None:
+    """The indexed heap settles cells of equal cost in another order: the same costs."""
+    rng = np.random.default_rng(seed)
+    reached = 0
+    for trial in range(30):
+        nx, ny = rng.integers(5, 60, size=2)
+        blocked = (rng.random((nx, ny)) < rng.uniform(0.0, 0.45)).astype(np.uint8)
+        sources = np.full((nx, ny), np.inf)
+        for _ in range(rng.integers(1, 12)):  # ties: equal seeds, a grid of equal steps
+            sources[rng.integers(nx), rng.integers(ny)] = rng.choice([0.0, 1.5, rng.uniform(0, 9)])
+        if trial % 3 == 0:  # the window's edge, as the guide seeds it
+            sources[0, :] = np.round(rng.uniform(0, 20, size=ny), 1)
+        cell = rng.choice([0.25, 0.5, 0.3])
+        want = cost_to_go_heapq(blocked, sources, cell)
+        got = cost_to_go(blocked, sources, cell)
+        assert np.array_equal(want, got), (seed, trial)
+        reached += int(np.isfinite(got).sum() > 10)
+    assert reached >= 20  # the grids were mostly reachable: the comparison meant something

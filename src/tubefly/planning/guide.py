@@ -15,7 +15,6 @@ then compare them with the direction to a point ``guide_lookahead_m`` down that 
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -60,21 +59,38 @@ def cost_to_go(blocked: np.ndarray, seed: np.ndarray, cell_m: float) -> np.ndarr
     starting cost (inf elsewhere): the goal's cell 0, the window's edge its straight
     distance to the goal. inf where no seed is reachable. Hand-written: scipy's csgraph
     would need the grid's graph built for every call.
+
+    The queue is a binary heap over the cells with decrease-key (``where``: each cell's
+    place in it). Each cell's cost is the least of ``cost + step`` over its settled
+    neighbours whatever order cells of equal cost leave the queue in, so any queue gives
+    the same bits (``tests/unit/test_guide.py`` checks it against the heapq version).
     """
     nx, ny = blocked.shape
+    n = nx * ny
     cost = np.full((nx, ny), np.inf)
-    heap = [(0.0, 0)]
-    heap.pop()
+    keys = np.empty(n)  # the heap: keys[0] is the least
+    cells = np.empty(n, dtype=np.int64)
+    where = np.full(n, -1, dtype=np.int64)  # a cell's slot in the heap (-1: not in it)
+    size = 0
     for i in range(nx):
         for j in range(ny):
             if blocked[i, j] == 0 and seed[i, j] < np.inf:
                 cost[i, j] = seed[i, j]
-                heapq.heappush(heap, (seed[i, j], i * ny + j))
-    while len(heap) > 0:
-        c, idx = heapq.heappop(heap)
+                keys[size] = seed[i, j]
+                cells[size] = i * ny + j
+                where[i * ny + j] = size
+                size += 1
+    for start in range(size // 2 - 1, -1, -1):  # heapify
+        _sift_down(keys, cells, where, start, size)
+    while size > 0:
+        c, idx = keys[0], cells[0]
+        where[idx] = -1
+        size -= 1
+        if size > 0:
+            keys[0], cells[0] = keys[size], cells[size]
+            where[cells[0]] = 0
+            _sift_down(keys, cells, where, 0, size)
         i, j = idx // ny, idx % ny
-        if c > cost[i, j]:
-            continue
         for di in range(-1, 2):
             for dj in range(-1, 2):
                 if di == 0 and dj == 0:
@@ -87,8 +103,41 @@ def cost_to_go(blocked: np.ndarray, seed: np.ndarray, cell_m: float) -> np.ndarr
                 step = cell_m * (_SQRT2 if di != 0 and dj != 0 else 1.0)
                 if c + step < cost[a, b]:
                     cost[a, b] = c + step
-                    heapq.heappush(heap, (c + step, a * ny + b))
+                    cell = a * ny + b
+                    slot = where[cell]
+                    if slot < 0:  # a new entry, at the end
+                        slot = size
+                        size += 1
+                    # sift up from its slot
+                    while slot > 0 and keys[(slot - 1) // 2] > c + step:
+                        parent = (slot - 1) // 2
+                        keys[slot], cells[slot] = keys[parent], cells[parent]
+                        where[cells[slot]] = slot
+                        slot = parent
+                    keys[slot], cells[slot] = c + step, cell
+                    where[cell] = slot
     return cost
+
+
+@njit(cache=True, inline="always")
+def _sift_down(
+    keys: np.ndarray, cells: np.ndarray, where: np.ndarray, slot: int, size: int
+) -> None:
+    """Move the entry at ``slot`` down the heap of ``size`` entries to its place."""
+    key, cell = keys[slot], cells[slot]
+    while True:
+        child = 2 * slot + 1
+        if child >= size:
+            break
+        if child + 1 < size and keys[child + 1] < keys[child]:
+            child += 1
+        if keys[child] >= key:
+            break
+        keys[slot], cells[slot] = keys[child], cells[child]
+        where[cells[slot]] = slot
+        slot = child
+    keys[slot], cells[slot] = key, cell
+    where[cell] = slot
 
 
 @njit(cache=True)
