@@ -155,3 +155,52 @@ def test_cost_to_go_is_the_heapq_version_bit_for_bit(seed: int) -> None:
         assert np.array_equal(want, got), (seed, trial)
         reached += int(np.isfinite(got).sum() > 10)
     assert reached >= 20  # the grids were mostly reachable: the comparison meant something
+
+
+@njit(cache=True)
+def rasterize_blocked_every_pair(
+    points_xy: np.ndarray,
+    lo_x: float,
+    lo_y: float,
+    cell_m: float,
+    nx: int,
+    ny: int,
+    radius_m: float,
+) -> np.ndarray:
+    """rasterize_blocked as it was: every point against every cell within its reach."""
+    out = np.zeros((nx, ny), dtype=np.uint8)
+    reach = math.ceil(radius_m / cell_m)
+    r2 = radius_m * radius_m
+    for k in range(points_xy.shape[0]):
+        px, py = points_xy[k, 0], points_xy[k, 1]
+        ci = math.floor((px - lo_x) / cell_m)
+        cj = math.floor((py - lo_y) / cell_m)
+        for i in range(max(ci - reach, 0), min(ci + reach + 1, nx)):
+            dx = lo_x + (i + 0.5) * cell_m - px
+            for j in range(max(cj - reach, 0), min(cj + reach + 1, ny)):
+                dy = lo_y + (j + 0.5) * cell_m - py
+                if dx * dx + dy * dy <= r2:
+                    out[i, j] = 1
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rasterize_blocked_is_every_point_against_every_cell(seed: int) -> None:
+    """Grouped by cell with its box shortcuts: the same cells as the plain double loop."""
+    rng = np.random.default_rng(seed)
+    mixed = 0
+    for trial in range(40):
+        nx, ny = rng.integers(3, 80, size=2)
+        cell = float(rng.choice([0.25, 0.3, 0.5]))
+        lo = rng.uniform(-5, 5, size=2)
+        # poles: a hundred noisy points around a few centres, some beyond the grid's edge
+        centres = lo + rng.uniform(-2.0, 1.0, size=(rng.integers(0, 12), 2)) * [nx, ny] * cell
+        pts = [c + rng.normal(scale=rng.choice([0.01, 0.1, 0.3]), size=(100, 2)) for c in centres]
+        pts.append(lo + rng.uniform(0, 1, size=(rng.integers(0, 60), 2)) * [nx, ny] * cell)
+        xy = np.ascontiguousarray(np.vstack(pts))
+        radius = float(rng.choice([0.0, cell, 2 * cell, rng.uniform(0.05, 1.2)]))
+        want = rasterize_blocked_every_pair(xy, lo[0], lo[1], cell, nx, ny, radius)
+        got = rasterize_blocked(xy, lo[0], lo[1], cell, nx, ny, radius)
+        assert np.array_equal(want, got), (seed, trial)
+        mixed += int(want.any() and not want.all())
+    assert mixed >= 20  # most grids were partly blocked: the comparison meant something

@@ -33,20 +33,78 @@ def rasterize_blocked(
     ny: int,
     radius_m: float,
 ) -> np.ndarray:
-    """Cells ((nx, ny) uint8, 1 = blocked) whose centre is within ``radius_m`` of a point."""
+    """Cells ((nx, ny) uint8, 1 = blocked) whose centre is within ``radius_m`` of a point.
+
+    A cell is blocked when ``dx * dx + dy * dy <= radius_m**2`` for some point, ``dx`` and
+    ``dy`` from its centre ``lo + (i + 0.5) cell_m`` to the point. The map's points crowd
+    into few cells (a pole's column: a hundred points in one or two), so the points are
+    grouped by cell, and a group decides a nearby cell at once where its points' box
+    lies wholly within the radius or wholly beyond it (by a margin far above rounding);
+    only the cells in between test the group's points one by one, and a blocked cell is
+    never tested again. The same cells as testing every point against every cell.
+    """
     out = np.zeros((nx, ny), dtype=np.uint8)
     reach = math.ceil(radius_m / cell_m)
     r2 = radius_m * radius_m
-    for k in range(points_xy.shape[0]):
-        px, py = points_xy[k, 0], points_xy[k, 1]
-        ci = math.floor((px - lo_x) / cell_m)
-        cj = math.floor((py - lo_y) / cell_m)
-        for i in range(max(ci - reach, 0), min(ci + reach + 1, nx)):
-            dx = lo_x + (i + 0.5) * cell_m - px
-            for j in range(max(cj - reach, 0), min(cj + reach + 1, ny)):
-                dy = lo_y + (j + 0.5) * cell_m - py
-                if dx * dx + dy * dy <= r2:
-                    out[i, j] = 1
+    sure_in, sure_out = r2 * (1.0 - 1e-9), r2 * (1.0 + 1e-9) + 1e-12
+    n = points_xy.shape[0]
+    rows = np.empty(n, dtype=np.int64)  # the points within reach of the grid ...
+    key = np.empty(n, dtype=np.int64)  # ... and their cell's key
+    kept = 0
+    for k in range(n):
+        i = math.floor((points_xy[k, 0] - lo_x) / cell_m)
+        j = math.floor((points_xy[k, 1] - lo_y) / cell_m)
+        if -reach <= i < nx + reach and -reach <= j < ny + reach:  # others block nothing
+            rows[kept] = k
+            key[kept] = (i + reach) * (ny + 2 * reach) + (j + reach)
+            kept += 1
+    width = ny + 2 * reach
+    # group by key: a counting sort (keys below (nx + 2 reach) * width)
+    start = np.zeros((nx + 2 * reach) * width + 1, dtype=np.int64)
+    for m in range(kept):
+        start[key[m] + 1] += 1
+    for c in range(1, start.shape[0]):
+        start[c] += start[c - 1]
+    order = np.empty(kept, dtype=np.int64)
+    fill = start[:-1].copy()
+    for m in range(kept):
+        order[fill[key[m]]] = m
+        fill[key[m]] += 1
+    g = 0
+    while g < kept:  # one group: the points of one cell
+        group_key = key[order[g]]
+        e = g
+        min_x, min_y, max_x, max_y = np.inf, np.inf, -np.inf, -np.inf
+        while e < kept and key[order[e]] == group_key:
+            k = rows[order[e]]
+            px, py = points_xy[k, 0], points_xy[k, 1]
+            min_x, max_x = min(min_x, px), max(max_x, px)
+            min_y, max_y = min(min_y, py), max(max_y, py)
+            e += 1
+        gi, gj = group_key // width - reach, group_key % width - reach
+        for i in range(max(gi - reach, 0), min(gi + reach + 1, nx)):
+            cx = lo_x + (i + 0.5) * cell_m
+            near_x = 0.0 if min_x <= cx <= max_x else min(abs(cx - min_x), abs(cx - max_x))
+            far_x = max(abs(cx - min_x), abs(cx - max_x))
+            for j in range(max(gj - reach, 0), min(gj + reach + 1, ny)):
+                if out[i, j]:
+                    continue
+                cy = lo_y + (j + 0.5) * cell_m
+                near_y = 0.0 if min_y <= cy <= max_y else min(abs(cy - min_y), abs(cy - max_y))
+                if near_x * near_x + near_y * near_y > sure_out:
+                    continue  # every point of the group is beyond the radius
+                far_y = max(abs(cy - min_y), abs(cy - max_y))
+                if far_x * far_x + far_y * far_y < sure_in:
+                    out[i, j] = 1  # every point of the group is within it
+                    continue
+                for m in range(g, e):
+                    k = rows[order[m]]
+                    dx = lo_x + (i + 0.5) * cell_m - points_xy[k, 0]
+                    dy = lo_y + (j + 0.5) * cell_m - points_xy[k, 1]
+                    if dx * dx + dy * dy <= r2:
+                        out[i, j] = 1
+                        break
+        g = e
     return out
 
 
