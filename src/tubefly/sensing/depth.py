@@ -123,12 +123,15 @@ class DepthFrame:
         points_world: (n, 3) the returns back-projected with the **estimated** pose, m,
             world frame, in row-major pixel order (n = number of finite depths).
         origin_world: (3,) optical centre by the estimated pose, m, world frame.
+        R_world_optical: (3, 3) optical -> world rotation by the estimated pose (the one
+            the cloud was back-projected with), or None.
     """
 
     stamp: float
     depth: np.ndarray
     points_world: np.ndarray
     origin_world: np.ndarray
+    R_world_optical: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------------- kernels
@@ -633,5 +636,6 @@ class DepthCamera:
             depth=depth.reshape(self.height, self.width),
             points_world=points,
             origin_world=origin_est,
+            R_world_optical=R_est,
         )
         return frame, hit.reshape(self.height, self.width)

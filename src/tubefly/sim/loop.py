@@ -266,8 +266,10 @@ class Perception:
         frame, hits = self.camera.render_with_hits(
             self.geometry, true_x[POS], true_x[QUAT], est.position, est.quat, rng, stamp=t
         )
-        for pole in np.unique(hits[hits >= 0]).tolist():  # truth, for the metrics only
-            self.seen_first_s.setdefault(int(pole), t)
+        seen = hits[hits >= 0]  # truth, for the metrics only
+        if seen.size:  # the poles seen, in increasing order (np.unique's, cheaper)
+            for pole in np.flatnonzero(np.bincount(seen)).tolist():
+                self.seen_first_s.setdefault(pole, t)
         # ground segmentation (flight software, from the cloud alone): the planner keeps
         # its paths above the ground by its altitude band, so ground returns only cost time
         # (the depth image keeps them: they are the free-space record)
@@ -317,7 +319,7 @@ class Perception:
         if self.buffer_mode is BufferMode.TUBE and self._uncertainty is not None:
             self.uncertainty_m = self._uncertainty(self._sigmas)
             self.buffer_m += self.uncertainty_m
-        R_wc, _ = self.camera.optical_pose(est.position, est.quat)
+        R_wc = frame.R_world_optical  # the estimated pose's, as the cloud was built with
         view = DepthView(
             stamp_s=t,
             depth=frame.depth,
