@@ -50,17 +50,6 @@ def desired_axes(
 
 
 @njit(cache=True)
-def desired_rotation(thrust_accel: np.ndarray, yaw: float) -> np.ndarray:
-    """R_d = [x_d y_d z_d] (3, 3), body -> world, with z_d along the thrust vector."""
-    xx, xy, xz, yx, yy, yz, zx, zy, zz = desired_axes(thrust_accel, yaw)
-    R = np.empty((3, 3))
-    R[0, 0], R[1, 0], R[2, 0] = xx, xy, xz
-    R[0, 1], R[1, 1], R[2, 1] = yx, yy, yz
-    R[0, 2], R[1, 2], R[2, 2] = zx, zy, zz
-    return R
-
-
-@njit(cache=True)
 def flat_attitude_into(
     thrust_accel: np.ndarray,
     thrust_accel_rate: np.ndarray,

@@ -151,10 +151,10 @@ def derivative_into(
     _derivative_rows(x.reshape((1, n)), 0, dx.reshape((1, n)), 0, c)
 
 
-@njit(cache=True)
-def on_ground(x: np.ndarray, dx: np.ndarray) -> bool:
-    """Resting on the ground: at z <= 0 and not accelerating or moving upward."""
-    return x[2] <= 0.0 and dx[5] <= 0.0 and x[5] <= 0.0
+@njit(cache=True, inline="always")
+def on_ground(z: float, vz: float, az: float) -> bool:
+    """Resting on the ground: at z <= 0 (m), not accelerating (az) or moving (vz) upward."""
+    return z <= 0.0 and az <= 0.0 and vz <= 0.0
 
 
 @njit(cache=True)
@@ -195,8 +195,7 @@ def rk4_step(
     for i in range(n):
         work[4, i] = x[i] + dt * work[2, i]
     _derivative_rows(work, 4, work, 3, c)
-    # on_ground(x, k1): resting on the ground, not accelerating or moving upward
-    grounded = x[2] <= 0.0 and work[0, 5] <= 0.0 and x[5] <= 0.0
+    grounded = on_ground(x[2], x[5], work[0, 5])
     for i in range(3):
         accel[i] = 0.0 if grounded else work[0, 3 + i]
     for i in range(n):
