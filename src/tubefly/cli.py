@@ -122,6 +122,7 @@ def fly(
     no_recording: bool,
 ) -> None:
     """Fly SCENARIO (a shipped name such as ``hover``, or a TOML path)."""
+    from tubefly.bench.warm import CompileHelper
     from tubefly.config import check_out_dir
     from tubefly.sim.loop import fly as fly_scenario
     from tubefly.sim.scenario import load_scenario
@@ -139,7 +140,18 @@ def fly(
     if out is not None:
         check_out_dir(out)  # before the flight, not after it
     record = out is not None and not no_recording and _have("rerun")
-    result = fly_scenario(sc, record_every=RECORD_EVERY if record else 0)
+    # an empty compile cache: the perception and planning kernels compile in a second
+    # process while this one compiles the flight loop (tubefly.bench.warm)
+    helper = CompileHelper.start_if_cold(sc)
+    try:
+        result = fly_scenario(
+            sc,
+            record_every=RECORD_EVERY if record else 0,
+            before_first_frame=None if helper is None else helper.wait,
+        )
+    finally:
+        if helper is not None:
+            helper.wait()
     wrote = "log.parquet, summary.json and figures"
     if out is not None:
         from tubefly.viz.figures import flight_figures

@@ -256,6 +256,9 @@ class Perception:
         self.record_every = 0  # > 0: collect recording events every this many frames
         self.events: list[RecordingEvent] = []
         self._frames = 0
+        self.before_first_frame: Callable[[], None] | None = None
+        """Called once, before the first frame is perceived (a compile helper's wait,
+        :mod:`tubefly.bench.warm`)."""
         self.latencies_ms: list[float] = []
         self.last_report: PlanReport | None = None
         if has_tube:
@@ -263,6 +266,9 @@ class Perception:
 
     def on_frame(self, t: float, true_x: np.ndarray, est: State, rng: np.random.Generator) -> None:
         """One depth frame: perceive, set Phi, replan."""
+        if self.before_first_frame is not None:
+            hook, self.before_first_frame = self.before_first_frame, None
+            hook()
         frame, hits = self.camera.render_with_hits(
             self.geometry, true_x[POS], true_x[QUAT], est.position, est.quat, rng, stamp=t
         )
@@ -1024,6 +1030,7 @@ def fly(
     world: World | None = None,
     should_stop: Callable[[], bool] | None = None,
     compiled: bool = True,
+    before_first_frame: Callable[[], None] | None = None,
 ) -> FlightResult:
     """Build and fly one scenario.
 
@@ -1034,8 +1041,12 @@ def fly(
     default they are read from the scenario's files. ``should_stop``: see
     :meth:`Flight.run`. ``compiled`` False flies the Python tick loop throughout (the
     reference the compiled loop is checked against; the results are the same).
+    ``before_first_frame``: called once before a world flight's first depth frame
+    (:attr:`Perception.before_first_frame`).
     """
     flight = Flight(
         scenario, record_every=record_every, truth=truth, world=world, compiled=compiled
     )
+    if flight.perception is not None:
+        flight.perception.before_first_frame = before_first_frame
     return flight.run(should_stop)
