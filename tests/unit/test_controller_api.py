@@ -177,9 +177,14 @@ def test_filtered_acceleration_estimate_converges(nominal) -> None:
 
 def test_set_phi_refuses_non_positive_values(nominal) -> None:
     fc = build("casc", nominal)
-    for bad in (0.0, -1.0, float("nan"), [0.5, 0.5]):
+    for bad in (0.0, -1.0, float("nan"), float("inf"), np.float64(-2.0), [0.5, 0.5]):
         with pytest.raises(ControllerInputError, match="phi"):
             fc.set_phi(bad)
+    from tubefly.control.casc import PHI_TARGET
+
+    for good in (0.7, np.float64(0.7), [0.7, 0.7, 0.7], np.full(3, 0.7)):  # one meaning
+        fc.set_phi(good)
+        assert fc.position_loop.state[PHI_TARGET].tolist() == [0.7, 0.7, 0.7]
 
 
 # ---------------------------------------------------------------------------- actuator modes

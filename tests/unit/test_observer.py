@@ -606,3 +606,18 @@ def test_step_is_fast() -> None:
     res = bench_observer(repeats=50)
     print(f"\n{res}")
     assert res["observer_step_us"] <= 10.0
+
+
+def test_the_largest_eigenvalue_is_eigvalsh_s_to_the_bit() -> None:
+    from tubefly.estimation.observer import _largest_eigenvalue_sym
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        m = rng.normal(size=(15, 15)) * 10.0 ** rng.uniform(-6, 2)
+        P = m @ m.T
+        block = P[0:2, 0:2]  # a strided view, as the observer passes it
+        assert _largest_eigenvalue_sym(block) == float(np.linalg.eigvalsh(block)[-1])
+    bad = np.array([[np.nan, 0.0], [0.0, 1.0]])
+    got = _largest_eigenvalue_sym(bad)  # not finite: eigvalsh itself answers
+    want = float(np.linalg.eigvalsh(bad)[-1])
+    assert got == want or (np.isnan(got) and np.isnan(want))

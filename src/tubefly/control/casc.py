@@ -566,7 +566,10 @@ class CascPositionLoop:
 
     def set_phi(self, phi: np.ndarray | float) -> None:
         """New boundary-layer thickness (m/s); approached at most ``phi_rate_max``."""
-        self.state[PHI_TARGET] = np.broadcast_to(np.asarray(phi, dtype=float), (3,))
+        if isinstance(phi, float):  # one value (a depth frame's, each frame)
+            self.state[PHI_TARGET] = phi
+        else:
+            self.state[PHI_TARGET] = np.broadcast_to(np.asarray(phi, dtype=float), (3,))
 
     @property
     def phi(self) -> np.ndarray:

@@ -731,6 +731,9 @@ class FlightController:
 
         Refused (:class:`ControllerInputError`) unless every value is finite and > 0.
         """
+        if isinstance(phi, float) and math.isfinite(phi) and phi > 0.0:  # each frame
+            self.position_loop.set_phi(phi)
+            return
         arr = np.asarray(phi, dtype=float)
         if not (np.all(np.isfinite(arr)) and np.all(arr > 0.0)) or arr.size not in (1, 3):
             raise ControllerInputError(

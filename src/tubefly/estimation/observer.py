@@ -86,6 +86,11 @@ from tubefly.rotation import (
 )
 from tubefly.types import GRAVITY_MPS2, ImuSample, PoseSample, State
 
+try:  # the routine np.linalg.eigvalsh calls (_largest_eigenvalue_sym)
+    from numpy.linalg._umath_linalg import eigvalsh_lo as _eigvalsh_lo
+except ImportError:  # pragma: no cover - another numpy's layout
+    _eigvalsh_lo = None
+
 NOISE_ADAPT_RATE = 0.02
 """Weight of one pose's NIS / 6 in the adaptive pose-noise scale (about 50 poses)."""
 NOISE_SCALE_MAX = 16.0
@@ -129,6 +134,20 @@ class ObserverStatus:
     time_since_pose_s: float
     last_nis: float
     mean_nis: float
+
+
+def _largest_eigenvalue_sym(a: np.ndarray) -> float:
+    """The largest eigenvalue of the symmetric matrix ``a`` (its lower triangle read).
+
+    ``np.linalg.eigvalsh``'s own LAPACK routine, called without the wrapper's checks
+    (10 of its 11 us on a 2 x 2 matrix, once a depth frame); a result that is not finite
+    goes through ``eigvalsh`` itself, which raises as it did.
+    """
+    if _eigvalsh_lo is not None:
+        w = float(_eigvalsh_lo(a, signature="d->d")[-1])
+        if math.isfinite(w):
+            return w
+    return float(np.linalg.eigvalsh(a)[-1])
 
 
 class ErrorStateObserver:
@@ -407,7 +426,7 @@ class ErrorStateObserver:
         if not self._initialised:
             return n_sigma * math.sqrt(self._r_var[0])
         P = self._P_hist[self._meta[0]][0:2, 0:2]
-        return n_sigma * math.sqrt(max(float(np.linalg.eigvalsh(P)[-1]), 0.0))
+        return n_sigma * math.sqrt(max(_largest_eigenvalue_sym(P), 0.0))
 
     def _pose_instant(self, sample: PoseSample) -> float:
         """The instant (s) a pose is taken to describe: its stamp, or arrival - latency."""
