@@ -509,7 +509,9 @@ def _check_grid(
     ub, ff, fail, pieces, spare, qc, qi, win = _trace_start(
         bf, sel, b, finest, int(cfg[3]), fine.shape[1]
     )
-    ga, gb = grids
+    # the grids' arrays bound once, not unpacked (and reference-counted) at each query
+    ca, la, ba, ua, pa, na, ma = grids[0]
+    cb, lb, bb, ub_, pb, nb, mb = grids[1]
     ub2 = ub * ub
     fq = np.zeros(qc.shape[0])
     # typed counters (a literal 0 would compile _trace_round a second time)
@@ -523,8 +525,8 @@ def _check_grid(
             break
         for r in range(m):
             x, y, z = fine[qc[r], qi[r], 0], fine[qc[r], qi[r], 1], fine[qc[r], qi[r], 2]
-            best = nearest_sq(x, y, z, ub2, *ga, cell)
-            best = nearest_sq(x, y, z, best, *gb, cell)
+            best = nearest_sq(x, y, z, ub2, ca, la, ba, ua, pa, na, ma, cell)
+            best = nearest_sq(x, y, z, best, cb, lb, bb, ub_, pb, nb, mb, cell)
             fq[r] = capped_distance(best, ub)
         rounds += 1
         n_queries += m

@@ -358,6 +358,22 @@ def evaluate_segments_scalar(
     the 500 Hz reference (tests check that both agree).
     """
     out = np.zeros((4, 3))
+    _evaluate_into(t_rel, t, p, v, a, j, out.reshape(1, 12), 0)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _evaluate_into(
+    t_rel: float,
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    out: np.ndarray,
+    row: int,
+) -> None:
+    """:func:`evaluate_segments_scalar` into ``out[row, 0:12]`` (p, v, a, jerk; 3 each)."""
     n_seg = t.shape[1]
     for i in range(3):
         k = 0
@@ -367,11 +383,30 @@ def evaluate_segments_scalar(
         if tau < 0.0:
             tau = 0.0
         jk = j[i, k] if t_rel >= t[i, k] else 0.0
-        out[0, i] = p[i, k] + v[i, k] * tau + 0.5 * a[i, k] * tau * tau + jk * tau**3 / 6.0
-        out[1, i] = v[i, k] + a[i, k] * tau + 0.5 * jk * tau * tau
-        out[2, i] = a[i, k] + jk * tau
-        out[3, i] = jk
-    return out
+        out[row, i] = p[i, k] + v[i, k] * tau + 0.5 * a[i, k] * tau * tau + jk * tau**3 / 6.0
+        out[row, 3 + i] = v[i, k] + a[i, k] * tau + 0.5 * jk * tau * tau
+        out[row, 6 + i] = a[i, k] + jk * tau
+        out[row, 9 + i] = jk
+
+
+@njit(cache=True)
+def evaluate_segments_rows(
+    t_rel: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    out: np.ndarray,
+    first: int,
+) -> None:
+    """:func:`evaluate_segments_scalar` at each of ``t_rel`` (s), into rows ``first`` on.
+
+    Row ``first + r`` of ``out`` gets p, v, a, jerk (3 each, columns 0-11) at
+    ``t_rel[r]``: the reference table of a control window in one call.
+    """
+    for r in range(t_rel.shape[0]):
+        _evaluate_into(t_rel[r], t, p, v, a, j, out, first + r)
 
 
 @njit(cache=True)

@@ -211,6 +211,7 @@ from tubefly.planning.primitives import (
     PathStop,
     Primitive,
     Segments,
+    evaluate_segments_rows,
     linspace_np,
     positions_speeds_at,
     stopping_distance_along,
@@ -471,12 +472,29 @@ class RtipPlanner:
         compiled controller step's layout). The same values as :meth:`reference`, without
         a :class:`~tubefly.types.Reference` per control tick.
         """
-        for row, t in zip(out, times_s.tolist(), strict=True):
-            k = bisect.bisect_right(self._from, t) - 1
-            row[0:12] = self._prims[max(k, 0)].state(t).reshape(12)
-            row[12:15] = 0.0
-            ky = bisect.bisect_right(self._yaw_from, t) - 1
-            row[15], row[16] = self._yaws[max(ky, 0)].at(t)
+        times = times_s.tolist()
+        n = len(times)
+        if n == 0:
+            return
+        which = [max(bisect.bisect_right(self._from, t) - 1, 0) for t in times]
+        start = 0
+        while start < n:  # each run of times under one primitive (mostly one run)
+            end = n if which[-1] == which[start] else start + 1
+            while end < n and which[end] == which[start]:
+                end += 1
+            prim = self._prims[which[start]]
+            if isinstance(prim, Primitive):  # the whole run in one kernel call
+                s = prim.segments
+                rel = times_s[start:end] - prim.t0_s
+                evaluate_segments_rows(rel, s.t, s.p, s.v, s.a, s.j, out, start)
+            else:
+                for r in range(start, end):
+                    out[r, 0:12] = prim.state(times[r]).reshape(12)
+            start = end
+        out[:, 12:15] = 0.0
+        yaws = self._yaws
+        ky = [max(bisect.bisect_right(self._yaw_from, t) - 1, 0) for t in times]
+        out[:, 15:17] = [yaws[k].at(t) for k, t in zip(ky, times, strict=True)]
 
     def fence_for(self, buffer_m: float) -> tuple[np.ndarray, np.ndarray]:
         """The box planned positions must stay in with buffer ``buffer_m`` (m), m, W.
