@@ -446,6 +446,22 @@ def test_compiled_check_is_the_array_code_to_the_bit(seed: int, kind: str) -> No
         )
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_the_check_reads_its_fine_grid_only_as_far_as_it_evaluates_it(seed: int) -> None:
+    """Short check lengths: most of each grid lies past them, never evaluated (_prepare)."""
+    rng = np.random.default_rng(300 + seed)
+    memory = flown_map(seed, views=seed % 2 == 0)
+    n = int(rng.integers(1, 26))
+    seg = random_batch(rng, n, (float(rng.uniform(-1, 3)), float(rng.uniform(-1, 1)), 1.5))
+    tau0 = rng.uniform(0.0, 0.3, n) if seed % 3 else np.zeros(n)
+    for cfg in (CFG, CFG.model_copy(update={"trace_max_grid": 64})):
+        kw = dict(buffer_m=float(rng.uniform(0.3, 0.7)), length_m=float(rng.uniform(0.3, 4.0)))
+        kw.update(config=cfg)
+        assert_same(
+            check_primitives(seg, tau0, memory, **kw), reference_check(seg, tau0, memory, **kw)
+        )
+
+
 # -------------------------------------------------------------------------- primitives
 def test_velocity_change_fast_path_is_the_general_one() -> None:
     rng = np.random.default_rng(11)

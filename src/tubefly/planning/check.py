@@ -25,7 +25,7 @@ from tubefly.planning.config import PlannerConfig
 from tubefly.planning.map import PlannerMap, seen_point
 from tubefly.planning.memory import CloudMemory
 from tubefly.planning.pointgrid import capped_distance, nearest_sq
-from tubefly.planning.primitives import Segments, positions_speeds_at, stop_distance_nb
+from tubefly.planning.primitives import Segments, _axis_at, stop_distance_nb
 
 
 @dataclass(frozen=True)
@@ -195,6 +195,10 @@ def _trace_round(
     return n_pieces, m
 
 
+_BACKUP_EVALS = 40
+"""About how many points of each primitive's fine grid the backup scan tests."""
+
+
 # ------------------------------------------------------------------ compiled pieces
 @njit(cache=True)
 def _prepare(
@@ -257,14 +261,29 @@ def _prepare(
         dt[c] = horizon[c] / (m_f[c] - 1)
         for g in range(M):
             tf[c, g] = tau0[c] + float(min(g, m_f[c] - 1)) * dt[c]
-    cand = np.empty(n * M, dtype=np.int64)
-    for c in range(n):
-        cand[c * M : (c + 1) * M] = c
-    fine = positions_speeds_at(t, p, v, a, j, cand, tf.reshape(-1)).reshape(n, M, 4)
+    # The grid is evaluated only as far as it is read: to its first point past length
+    # (the last sample, _pick_samples), then _backup_times' stride and one more (its
+    # first point past the certified end ends its scan, whatever the values there;
+    # its central difference reads one beyond). Further points repeat the last one.
+    reach = max(1, -(-M // _BACKUP_EVALS)) + 2
+    fine = np.empty((n, M, 4))
     sf = np.zeros((n, M))
     bf = np.zeros((n, M))
     for c in range(n):
-        for g in range(1, M):
+        g_end = M
+        for g in range(M):
+            if g >= g_end:
+                fine[c, g] = fine[c, g - 1]
+                sf[c, g], bf[c, g] = sf[c, g - 1], bf[c, g - 1]
+                continue
+            # positions_speeds_at's arithmetic, point by point
+            speed2 = 0.0
+            for i in range(3):
+                fine[c, g, i], vi = _axis_at(t, p, v, a, j, c, i, tf[c, g])
+                speed2 += vi * vi
+            fine[c, g, 3] = math.sqrt(speed2)
+            if g == 0:
+                continue
             dx = fine[c, g, 0] - fine[c, g - 1, 0]
             dy = fine[c, g, 1] - fine[c, g - 1, 1]
             dz = fine[c, g, 2] - fine[c, g - 1, 2]
@@ -275,6 +294,8 @@ def _prepare(
                 0.5 * dt[c] * (fine[c, g - 1, 3] + fine[c, g, 3]) + 0.5 * (ab[c] * dt[c] * dt[c]),
             )
             bf[c, g] = bf[c, g - 1] + w * step
+            if g_end == M and sf[c, g] >= length:
+                g_end = min(M, g + reach)
     sel, n_s = _pick_samples(sf, m_f, h, length)
     return fine, tf, sf, bf, sel, n_s
 
@@ -410,7 +431,7 @@ def _finish(
         t_end[c] = tf[c, sel[c, n_s[c] - 1]] if free[c] else fail[c, 1]
         clear[c] = length if free[c] else min(fail[c, 0], length)
     backup = _backup_times(
-        fine, tf, sf, clear, t_end, backup_margin, a_stop, j_stop, min_commit, 40
+        fine, tf, sf, clear, t_end, backup_margin, a_stop, j_stop, min_commit, _BACKUP_EVALS
     )
     return free, fail[:, 0].copy(), clear, t_end, backup, obstacle_t
 
