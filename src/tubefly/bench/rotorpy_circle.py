@@ -52,14 +52,20 @@ def rotorpy_circle_rtf(duration_s: float = 10.0, sim_rate_hz: float = 100.0) -> 
     return float(result["time"][-1]) / wall
 
 
-def tubefly_track_rtf() -> float:
-    """Simulated seconds per wall second of ``tubefly fly track --wind sine`` (one flight)."""
+def tubefly_track_rtf(flights: int = 15) -> float:
+    """Simulated seconds per wall second of ``tubefly fly track --wind sine``.
+
+    Over ``flights`` flights in a row: their simulated seconds over their wall seconds.
+    One flight takes about a tenth of a second of wall time, a fifteenth of RotorPy's
+    circle, so one alone measured a shared machine's passing slowdowns more than the
+    code (ratios of 43-61 in three runs); fifteen span about the wall time of the circle.
+    """
     from tubefly.sim.loop import fly
     from tubefly.sim.scenario import load_scenario
 
-    return float(
-        fly(load_scenario("track", disturbance={"kind": "sine"})).summary["realtime_factor"]
-    )
+    scenario = load_scenario("track", disturbance={"kind": "sine"})
+    summaries = [fly(scenario).summary for _ in range(flights)]
+    return sum(s["sim_time_s"] for s in summaries) / sum(s["wall_time_s"] for s in summaries)
 
 
 def bench_rotorpy(repeats: int = 3) -> dict[str, float]:
