@@ -172,7 +172,8 @@ def _trace_round(
     for k in range(n_new):
         c, a0 = spare[k, 0], spare[k, 1]
         if sf[c, a0] < min(fail[c, 0], fail[c, 2]):
-            pieces[n_pieces] = spare[k]
+            for q in range(3):  # (an array into a slice compiles a shape message)
+                pieces[n_pieces, q] = spare[k, q]
             n_pieces += 1
     # 6. emit: the next window's samples of candidates without a collision so far, and
     # the midpoints of the pending pieces
@@ -273,7 +274,8 @@ def _prepare(
         g_end = M
         for g in range(M):
             if g >= g_end:
-                fine[c, g] = fine[c, g - 1]
+                for q in range(4):
+                    fine[c, g, q] = fine[c, g - 1, q]
                 sf[c, g], bf[c, g] = sf[c, g - 1], bf[c, g - 1]
                 continue
             # positions_speeds_at's arithmetic, point by point
@@ -346,7 +348,7 @@ def _cut(
     if not (observed_only or use_fence):
         return unknown
     known = np.zeros((2, 3))  # the path's start disc, and the take-off clearing
-    known[1] = clearing
+    known[1, 0], known[1, 1], known[1, 2] = clearing[0], clearing[1], clearing[2]
     for c in range(n):
         i0 = sel[c, 0]
         known[0, 0], known[0, 1], known[0, 2] = fine[c, i0, 0], fine[c, i0, 1], margin

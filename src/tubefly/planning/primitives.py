@@ -854,7 +854,8 @@ def _stop_along(
     rows = np.empty((5, 3, 4))
     for f in range(5):
         for r in range(3):
-            rows[f, r, :] = prof[f][0, :]
+            for q in range(rows.shape[2]):  # (an array into a slice compiles a shape message)
+                rows[f, r, q] = prof[f][0, q]
     dist = prof[1][0, 3]
     span = 2.0 * dist / max(u0, 0.5) + 0.1
     arc, sig = _arc_table(t, p, v, a, j, sig0, span, dist, n)
