@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from tubefly.arrays import copy_into
 from tubefly.control.attitude import attitude_sliding_control_into
 from tubefly.control.casc import B_INV, COLLECTIVE, casc_update
 from tubefly.control.flatness import flat_attitude_into
@@ -125,7 +126,7 @@ def stack_step(
     moving = c[C_MOVING] > 0.0
     if not moving:
         if c[C_IDLE_SET] == 0.0:
-            c[C_IDLE_POS] = ref[0:3]
+            copy_into(c[C_IDLE_POS], ref[0:3])
             c[C_IDLE_SET] = 1.0
         moved = False
         for i in range(3):
@@ -143,9 +144,10 @@ def stack_step(
     else:  # finite difference of the velocity through a first-order low-pass
         if c[C_V_SET] > 0.0 and dt > 0.0:
             raw = (velocity - c[C_V_PREV]) / dt
-            c[C_A_EST] = c[C_A_EST] + (dt / (scal[S_ACC_FILTER] + dt)) * (raw - c[C_A_EST])
+            filtered = c[C_A_EST] + (dt / (scal[S_ACC_FILTER] + dt)) * (raw - c[C_A_EST])
+            copy_into(c[C_A_EST], filtered)
         acc = c[C_A_EST].copy()
-    c[C_V_PREV] = velocity
+    copy_into(c[C_V_PREV], velocity)
     c[C_V_SET] = 1.0
     rp, rv, ra = ref[0:3], ref[3:6], ref[6:9]  # views: contiguous, the callers' types
     a = c[C_THRUST_ACC]  # the desired specific thrust, written by the position loop
@@ -193,8 +195,8 @@ def stack_step(
             gains[9],
             scal[S_PID_LIMIT],
         )
-        a[:] = a_pid
-        loop_state[:] = nxt
+        copy_into(a[:], a_pid)
+        copy_into(loop_state[:], nxt)
         k_hat = scal[S_LOOP_K]
     q_d, w_d, alpha_d = c[C_Q_D], c[C_W_D], c[C_ALPHA_D]
     work = np.empty((8, 3))  # the steps' scratch (one allocation instead of twenty)
@@ -224,15 +226,15 @@ def stack_step(
     if kind == KIND_CASC:  # the prediction error uses what was applied
         loop_state[COLLECTIVE] = 0.25 * (u[0] + u[1] + u[2] + u[3])
     c[C_K_HAT] = k_hat
-    c[C_ACCEL] = acc
-    c[C_QUAT] = quat
-    c[C_OMEGA] = omega
+    copy_into(c[C_ACCEL], acc)
+    copy_into(c[C_QUAT], quat)
+    copy_into(c[C_OMEGA], omega)
     wrench = np.empty(4)  # T and M of what the mixer commands
     commanded_wrench_into(u, scal[S_K_NOMINAL], gains[14], cmd[CMD_ROTOR_THRUSTS], wrench)
     if throttles_mode:
-        cmd[CMD_THROTTLES] = u
+        copy_into(cmd[CMD_THROTTLES], u)
     else:
         cmd[CMD_THROTTLES] = np.nan
     cmd[CMD_THRUST] = wrench[0]
-    cmd[CMD_MOMENT] = wrench[1:4]
+    copy_into(cmd[CMD_MOMENT], wrench[1:4])
     cmd[CMD_THRUST_DESIRED] = thrust

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
+from tubefly.arrays import copy_into
 from tubefly.rotation import (
     quat_conjugate,
     quat_multiply,
@@ -320,7 +321,7 @@ def pose_residual(x: np.ndarray, z_p: np.ndarray, z_q: np.ndarray) -> np.ndarray
     r = np.empty(6)
     for i in range(3):
         r[i] = z_p[i] - x[i]
-    r[3:6] = quat_log(quat_multiply(quat_conjugate(x[6:10]), z_q))
+    copy_into(r[3:6], quat_log(quat_multiply(quat_conjugate(x[6:10]), z_q)))
     return r
 
 

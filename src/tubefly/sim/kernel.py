@@ -21,6 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
+from tubefly.arrays import copy_into
 from tubefly.control.casc import B_INV, BOUND, E_P, K_USED, L_HAT, PHI, S, _outside_layer
 from tubefly.control.kernel import (
     C_K_HAT,
@@ -106,7 +107,7 @@ def disturbance_at(
         return
     if kind == D_CONSTANT:
         if t >= par[DP_START]:
-            out[:] = vectors[0]
+            copy_into(out[:], vectors[0])
         return
     if kind == D_SINE:
         if t >= par[DP_START]:
@@ -120,13 +121,13 @@ def disturbance_at(
             return
         if not np.isnan(par[DP_PERIOD]):
             tau %= par[DP_PERIOD]
-        out[:] = vectors[np.searchsorted(times, tau, side="right")]
+        copy_into(out[:], vectors[np.searchsorted(times, tau, side="right")])
         return
     if t < par[DP_START]:  # Dryden gusts: the generated series on the physics grid
         return
     k = int((t - par[DP_START]) * par[DP_INV_DT] + par[DP_EPS])
     last = int(par[DP_LAST])
-    out[:] = vectors[k if k < last else last]
+    copy_into(out[:], vectors[k if k < last else last])
 
 
 @njit(cache=True)
@@ -228,19 +229,19 @@ def _log_row(
 ) -> None:
     """One log sample in ``loop.log_channels`` order (Flight._log, value by value)."""
     row[0] = t
-    row[1:14] = x[0:13]  # position, velocity, quat, omega
-    row[14:17] = accel
-    row[17:21] = x[13:17]
+    copy_into(row[1:14], x[0:13])  # position, velocity, quat, omega
+    copy_into(row[14:17], accel)
+    copy_into(row[17:21], x[13:17])
     e, d, r, cmd = signals
-    row[21:31] = e[0:10]  # est position, velocity, quat
-    row[31:40] = r[0:9]
+    copy_into(row[21:31], e[0:10])  # est position, velocity, quat
+    copy_into(row[31:40], r[0:9])
     row[40] = r[15]
-    row[41:45] = cmd[CMD_THROTTLES]
+    copy_into(row[41:45], cmd[CMD_THROTTLES])
     row[45] = cmd[CMD_THRUST]
-    row[46:49] = cmd[CMD_MOMENT]
-    row[49:53] = c[C_Q_D]
-    row[53:56] = c[C_S_ATT]
-    row[56:59] = d
+    copy_into(row[46:49], cmd[CMD_MOMENT])
+    copy_into(row[49:53], c[C_Q_D])
+    copy_into(row[53:56], c[C_S_ATT])
+    copy_into(row[56:59], d)
     row[59] = mass_nominal_over_4 / c[C_K_HAT]
     # the secant thrust gain of the true rotor map (Flight._true_b_inv)
     mass, kf, w_max, idle = truth_b[0], truth_b[1], truth_b[2], truth_b[3]
@@ -254,16 +255,16 @@ def _log_row(
     row[60] = mass * delta / total if total > 0 and delta > 0 else np.nan
     j = LOG_BASE_COLUMNS
     if kind == KIND_CASC:
-        row[j : j + 3] = loop_state[S]
-        row[j + 3 : j + 6] = loop_state[PHI]
-        row[j + 6 : j + 9] = loop_state[BOUND]
+        copy_into(row[j : j + 3], loop_state[S])
+        copy_into(row[j + 3 : j + 6], loop_state[PHI])
+        copy_into(row[j + 6 : j + 9], loop_state[BOUND])
         row[j + 9] = loop_state[B_INV]
-        row[j + 10 : j + 13] = drag_nominal + loop_state[L_HAT] / loop_state[B_INV]
-        row[j + 13 : j + 16] = loop_state[E_P]
-        row[j + 16 : j + 19] = loop_state[K_USED]
+        copy_into(row[j + 10 : j + 13], drag_nominal + loop_state[L_HAT] / loop_state[B_INV])
+        copy_into(row[j + 13 : j + 16], loop_state[E_P])
+        copy_into(row[j + 16 : j + 19], loop_state[K_USED])
         j += 19
     else:
-        row[j : j + 3] = loop_state
+        copy_into(row[j : j + 3], loop_state)
         j += 3
     for i in range(extra.shape[0]):
         row[j + i] = extra[i]
@@ -386,8 +387,8 @@ def fly_ticks(
                     init_meta[0] = n + 1
                     ready = t - o[O_T_FIRST_IMU] >= op[OP_INIT_DURATION] and init_meta[1] > 0
                     if ready:  # Python initialises the observer, then tick k goes on
-                        imu_now[0:3] = gyro_m
-                        imu_now[3:6] = acc_m
+                        copy_into(imu_now[0:3], gyro_m)
+                        copy_into(imu_now[3:6], acc_m)
                         f[F_TICK] = k
                         f[F_IMU_USED] = n_imu
                         f[F_POSE_USED] = n_pose
@@ -402,14 +403,15 @@ def fly_ticks(
                 pending_meta[1] += 1
                 pending[slot, 0] = t
                 pending[slot, 1] = t + pose_par[2]
-                pending[slot, 2:5] = x[0:3] + pose_par[0] * w[0:3]
+                copy_into(pending[slot, 2:5], x[0:3] + pose_par[0] * w[0:3])
                 rotvec = pose_par[1] * w[3:6]
                 angle = math.sqrt(np.dot(rotvec, rotvec))  # np.linalg.norm, the same bits
                 q = x[6:10].copy()
                 if angle > 0.0:
-                    pending[slot, 5:9] = quat_multiply(q, quat_from_axis_angle(rotvec, angle))
+                    turned = quat_multiply(q, quat_from_axis_angle(rotvec, angle))
+                    copy_into(pending[slot, 5:9], turned)
                 else:
-                    pending[slot, 5:9] = q
+                    copy_into(pending[slot, 5:9], q)
             while pending_meta[1] > 0 and pending[pending_meta[0], 1] <= t + 1e-12:
                 row = pending[pending_meta[0]]
                 pending_meta[0] = (pending_meta[0] + 1) % cap
@@ -420,23 +422,23 @@ def fly_ticks(
                     n = init_meta[1]
                     if n >= init_poses.shape[0]:
                         raise IndexError("fly_ticks: the initialisation's pose buffer ran out")
-                    init_poses[n] = row
+                    copy_into(init_poses[n], row)
                     init_meta[1] = n + 1
-                    last_pose[:] = row
+                    copy_into(last_pose[:], row)
                     o[O_HAS_LAST_POSE] = 1.0
             if k % ctrl_every == 0:
                 if o[O_INITIALISED] > 0.0:
                     head = meta[0]
-                    est[0:10] = x_hist[head, 0:10]
-                    est[10:13] = u_hist[head, 0:3] - x_hist[head, 10:13]
-                    est[13:16] = aux[0:3]
+                    copy_into(est[0:10], x_hist[head, 0:10])
+                    copy_into(est[10:13], u_hist[head, 0:3] - x_hist[head, 10:13])
+                    copy_into(est[13:16], aux[0:3])
                 else:  # ErrorStateObserver.estimate before initialisation
                     est[:] = 0.0
                     est[6] = 1.0
                     if o[O_HAS_LAST_POSE] > 0.0:
-                        est[0:3] = last_pose[2:5]
-                        est[6:10] = last_pose[5:9]
-                    est[10:13] = last_gyro
+                        copy_into(est[0:3], last_pose[2:5])
+                        copy_into(est[6:10], last_pose[5:9])
+                    copy_into(est[10:13], last_gyro)
             if k == k_stop:
                 f[F_TICK] = k
                 f[F_IMU_USED] = n_imu
@@ -444,7 +446,7 @@ def fly_ticks(
                 return EV_SENSED
         phase = PHASE_TOP
         if k % ctrl_every == 0:
-            ref[:] = ref_table[(k - ref_k0) // ctrl_every]
+            copy_into(ref[:], ref_table[(k - ref_k0) // ctrl_every])
             stack_step(
                 kind,
                 c,
