@@ -21,11 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from tubefly.arrays import copy_into
 from tubefly.planning.config import PlannerConfig
 from tubefly.planning.map import PlannerMap, seen_point
 from tubefly.planning.memory import CloudMemory
 from tubefly.planning.pointgrid import capped_distance, nearest_sq
-from tubefly.planning.primitives import Segments, _axis_at, stop_distance_nb
+from tubefly.planning.primitives import Segments, position_speed_into, stop_distance_nb
 
 
 @dataclass(frozen=True)
@@ -172,8 +173,7 @@ def _trace_round(
     for k in range(n_new):
         c, a0 = spare[k, 0], spare[k, 1]
         if sf[c, a0] < min(fail[c, 0], fail[c, 2]):
-            for q in range(3):  # (an array into a slice compiles a shape message)
-                pieces[n_pieces, q] = spare[k, q]
+            copy_into(pieces[n_pieces], spare[k])
             n_pieces += 1
     # 6. emit: the next window's samples of candidates without a collision so far, and
     # the midpoints of the pending pieces
@@ -268,22 +268,18 @@ def _prepare(
     # its central difference reads one beyond). Further points repeat the last one.
     reach = max(1, -(-M // _BACKUP_EVALS)) + 2
     fine = np.empty((n, M, 4))
+    flat = fine.reshape(n * M, 4)  # one row per grid point
     sf = np.zeros((n, M))
     bf = np.zeros((n, M))
     for c in range(n):
         g_end = M
         for g in range(M):
             if g >= g_end:
-                for q in range(4):
-                    fine[c, g, q] = fine[c, g - 1, q]
+                for q in range(4):  # (not copy_into: a call per point costs here)
+                    flat[c * M + g, q] = flat[c * M + g - 1, q]
                 sf[c, g], bf[c, g] = sf[c, g - 1], bf[c, g - 1]
                 continue
-            # positions_speeds_at's arithmetic, point by point
-            speed2 = 0.0
-            for i in range(3):
-                fine[c, g, i], vi = _axis_at(t, p, v, a, j, c, i, tf[c, g])
-                speed2 += vi * vi
-            fine[c, g, 3] = math.sqrt(speed2)
+            position_speed_into(t, p, v, a, j, c, tf[c, g], flat, c * M + g)
             if g == 0:
                 continue
             dx = fine[c, g, 0] - fine[c, g - 1, 0]
@@ -348,7 +344,7 @@ def _cut(
     if not (observed_only or use_fence):
         return unknown
     known = np.zeros((2, 3))  # the path's start disc, and the take-off clearing
-    known[1, 0], known[1, 1], known[1, 2] = clearing[0], clearing[1], clearing[2]
+    copy_into(known[1], clearing)
     for c in range(n):
         i0 = sel[c, 0]
         known[0, 0], known[0, 1], known[0, 2] = fine[c, i0, 0], fine[c, i0, 1], margin

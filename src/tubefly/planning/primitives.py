@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from tubefly.arrays import copy_into
+
 # ----------------------------------------------------------------------------- solver
 
 
@@ -428,14 +430,28 @@ def positions_speeds_at(
     m = cand.shape[0]
     out = np.empty((m, 4))
     for r in range(m):
-        c = cand[r]
-        tr = t_rel[r]
-        speed2 = 0.0
-        for i in range(3):
-            out[r, i], vi = _axis_at(t, p, v, a, j, c, i, tr)
-            speed2 += vi * vi
-        out[r, 3] = math.sqrt(speed2)
+        position_speed_into(t, p, v, a, j, cand[r], t_rel[r], out, r)
     return out
+
+
+@njit(cache=True, inline="always")
+def position_speed_into(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    c: int,
+    tr: float,
+    out: np.ndarray,
+    row: int,
+) -> None:
+    """x, y, z (m) and |v| (m/s) of batch member c at relative time tr into ``out[row]``."""
+    speed2 = 0.0
+    for i in range(3):
+        out[row, i], vi = _axis_at(t, p, v, a, j, c, i, tr)
+        speed2 += vi * vi
+    out[row, 3] = math.sqrt(speed2)
 
 
 @njit(cache=True)
@@ -854,8 +870,7 @@ def _stop_along(
     rows = np.empty((5, 3, 4))
     for f in range(5):
         for r in range(3):
-            for q in range(rows.shape[2]):  # (an array into a slice compiles a shape message)
-                rows[f, r, q] = prof[f][0, q]
+            copy_into(rows[f, r], prof[f][0])
     dist = prof[1][0, 3]
     span = 2.0 * dist / max(u0, 0.5) + 0.1
     arc, sig = _arc_table(t, p, v, a, j, sig0, span, dist, n)
