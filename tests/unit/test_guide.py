@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 from numba import njit
 
-from tubefly.planning.guide import _SQRT2, Guide, cost_to_go, descend, rasterize_blocked
+from tubefly.planning.guide import (
+    _SQRT2,
+    Guide,
+    _bucket_dijkstra,
+    cost_to_go,
+    descend,
+    rasterize_blocked,
+)
 
 BOX = (np.array([-5.0, -10.0, 0.0]), np.array([60.0, 10.0, 5.0]))
 
@@ -204,3 +211,31 @@ def test_rasterize_blocked_is_every_point_against_every_cell(seed: int) -> None:
         assert np.array_equal(want, got), (seed, trial)
         mixed += int(want.any() and not want.all())
     assert mixed >= 20  # most grids were partly blocked: the comparison meant something
+
+
+def test_cost_to_go_follows_a_serpentine_far_beyond_its_first_buckets() -> None:
+    """A single source and a way round of hundreds of cells (the bucket queue grows):
+    the heapq version's costs, and the length of the way in closed form at its end."""
+    nx, ny = 41, 30
+    blocked = np.zeros((nx, ny), dtype=np.uint8)
+    for w in range(1, nx - 1, 2):  # walls across, open at alternate ends
+        blocked[w, 1:] = 1 if (w // 2) % 2 == 0 else 0
+        blocked[w, :-1] = 1 if (w // 2) % 2 == 1 else blocked[w, :-1]
+    sources = np.full((nx, ny), np.inf)
+    sources[0, 0] = 0.0
+    got = cost_to_go(blocked, sources, 0.25)
+    assert np.array_equal(got, cost_to_go_heapq(blocked, sources, 0.25))
+    assert np.isfinite(got[nx - 1, 0]) and got[nx - 1, 0] > 0.25 * 20 * (ny - 2)
+
+
+def test_the_bucket_queue_reports_a_pool_too_small_and_is_exact_with_room() -> None:
+    rng = np.random.default_rng(11)
+    blocked = (rng.random((30, 25)) < 0.2).astype(np.uint8)
+    sources = np.full((30, 25), np.inf)
+    sources[0, :] = rng.uniform(3.0, 9.0, size=25)
+    blocked[0, :] = 0
+    _, done = _bucket_dijkstra(blocked, sources, 0.25, 40)
+    assert not done
+    cost, done = _bucket_dijkstra(blocked, sources, 0.25, 4 * blocked.size)
+    assert done
+    assert np.array_equal(cost, cost_to_go_heapq(blocked, sources, 0.25))
