@@ -523,8 +523,18 @@ def test_path_stop_arc_table_is_the_array_code() -> None:
         u0 = float(np.linalg.norm(prim.state(t0)[1]))
         dist = float(stop.speed.p[0, -1])
         arc, sig = reference_arc_table(prim, t0, 2.0 * dist / max(u0, 0.5) + 0.1, dist)
-        np.testing.assert_array_equal(stop.arc_m, arc)
-        np.testing.assert_array_equal(stop.sigma_s, sig)
+        # the table ends at its first point past the stopping distance, or is whole
+        k = len(stop.arc_m)
+        assert k == len(arc) or stop.arc_m[-2] <= dist * (1 + 1e-9) + 1e-9 < stop.arc_m[-1]
+        np.testing.assert_array_equal(stop.arc_m, arc[:k])
+        np.testing.assert_array_equal(stop.sigma_s, sig[:k])
+        # and interpolates as the whole table over the stop's travel
+        s = np.linspace(0.0, dist, 101)
+        np.testing.assert_array_equal(
+            np.interp(s, stop.arc_m, stop.sigma_s), np.interp(s, arc, sig)
+        )
+        for t_s in np.linspace(t0, stop.end_s + 0.1, 23):
+            assert stop.sigma_at(t_s) == float(np.interp(stop._speed(t_s)[0], arc, sig))
 
 
 def test_directions_and_costs_are_the_array_code() -> None:

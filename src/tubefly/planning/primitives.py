@@ -814,26 +814,34 @@ def _arc_table(
     """Arc length (m) along a primitive ((1, 3, S) segments) at n times from ``sig0``, s.
 
     Over ``span`` s, doubled (at most five times) until the table covers ``dist`` m:
-    ``(arc (n,), sigma (n,))``, the chord sums of :meth:`PathStop.along`.
+    ``(arc (k,), sigma (k,))``, the chord sums of :meth:`PathStop.along`. The table ends
+    at its first point past ``dist`` (with a margin for the rounding of the travelled
+    distance): the stop never reads further, and ``np.interp`` reads the same two points
+    of it as of the whole table (k = n when no point is past).
     """
     arc = np.zeros(n)
     sig = np.empty(n)
     pts = np.empty((n, 3))
+    past = dist * (1.0 + 1e-9) + 1e-9
+    used = n
     for _ in range(6):  # tabulate until the table covers the stopping distance
         y = linspace_np(0.0, span, n)
         for k in range(n):
             sig[k] = sig0 + y[k]
             for i in range(3):
                 pts[k, i] = _axis_at(t, p, v, a, j, 0, i, sig[k])[0]
-        for k in range(1, n):
-            dx = pts[k, 0] - pts[k - 1, 0]
-            dy = pts[k, 1] - pts[k - 1, 1]
-            dz = pts[k, 2] - pts[k - 1, 2]
-            arc[k] = arc[k - 1] + math.sqrt(dx * dx + dy * dy + dz * dz)
-        if arc[n - 1] >= dist:
+            if k > 0:
+                dx = pts[k, 0] - pts[k - 1, 0]
+                dy = pts[k, 1] - pts[k - 1, 1]
+                dz = pts[k, 2] - pts[k - 1, 2]
+                arc[k] = arc[k - 1] + math.sqrt(dx * dx + dy * dy + dz * dz)
+            if arc[k] > past:
+                used = k + 1
+                break
+        if used < n or arc[n - 1] >= dist:
             break
         span *= 2.0
-    return arc, sig
+    return arc[:used].copy(), sig[:used].copy()
 
 
 @njit(cache=True)
