@@ -397,8 +397,8 @@ def test_map_distance_is_the_trees_over_kept_points_and_newest_cloud(seed: int) 
         )
 
 
-def test_map_keeps_the_first_point_of_each_voxel_in_key_order() -> None:
-    """The voxel filter of the former map: np.unique over the voxel keys, first index."""
+def test_map_keeps_the_first_point_of_each_voxel_in_cloud_order() -> None:
+    """The voxel filter: np.unique over the voxel keys, first index, in the cloud's order."""
     rng = np.random.default_rng(5)
     m = PlannerMap(voxel_m=0.05, chunk_period_s=10.0)
     seen: set[int] = set()
@@ -413,7 +413,7 @@ def test_map_keeps_the_first_point_of_each_voxel_in_key_order() -> None:
         keys, first = np.unique(keys, return_index=True)
         new = np.array([int(key) not in seen for key in keys], dtype=bool)
         seen.update(int(key) for key in keys)
-        expected.append(pts[first[new]])
+        expected.append(pts[np.sort(first[new])])
     np.testing.assert_array_equal(m.points(), np.concatenate(expected))
 
 

@@ -295,27 +295,6 @@ def seen_point(
 
 
 @njit(cache=True)
-def _key_order(keys: np.ndarray) -> np.ndarray:
-    """Indices that sort distinct ``keys`` (a Shell sort: a small kernel to compile)."""
-    n = keys.shape[0]
-    order = np.arange(n)
-    gap = 1
-    while gap < n // 3:
-        gap = 3 * gap + 1
-    while gap > 0:
-        for i in range(gap, n):
-            o = order[i]
-            k = keys[o]
-            j = i
-            while j >= gap and keys[order[j - gap]] > k:
-                order[j] = order[j - gap]
-                j -= gap
-            order[j] = o
-        gap //= 3
-    return order
-
-
-@njit(cache=True)
 def _take_cloud(
     points: np.ndarray,
     voxel_m: float,
@@ -332,8 +311,8 @@ def _take_cloud(
     ``newest`` grid (emptied first), the new ones join the ``kept`` grid (both with room
     already, until their tables are half full). Returns ``(finite (k, 3), new (m, 3),
     their voxel keys (m,), rows of finite in the newest grid, rows of new in the kept
-    one)``, the new ones in the order of their keys (that of the ``np.unique`` this
-    replaces).
+    one)``, the new ones in the cloud's order (the distances the map answers do not
+    depend on the order of its points).
     """
     n = points.shape[0]
     finite = np.empty((n, 3))
@@ -352,15 +331,14 @@ def _take_cloud(
             new_key[m] = key
             m += 1
         k += 1
-    order = _key_order(new_key[:m])
     finite = finite[:k].copy()
-    new_pts = finite[new_idx[:m][order]]
+    new_pts = finite[new_idx[:m]]
     cells, cols, boxes, used, pts, nxt, meta = newest
     grid_clear(cells, cols, used, meta)
     zero = np.int64(0)  # (a literal 0 would compile grid_insert a second time)
     done_newest = grid_insert(cells, cols, boxes, used, pts, nxt, meta, finite, zero, inv_cell)
     done_kept = grid_insert(*kept, new_pts, zero, inv_cell)
-    return finite, new_pts, new_key[:m][order], done_newest, done_kept
+    return finite, new_pts, new_key[:m].copy(), done_newest, done_kept
 
 
 @njit(cache=True)
@@ -518,8 +496,9 @@ class PlannerMap:
         pts = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64).reshape(-1, 3))
         n = len(pts)
         self._voxels.reserve(n)
-        self.newest_grid.clear()
-        self.newest_grid.reserve(n)
+        if n > self.newest_grid.capacity:  # (_take_cloud empties it)
+            self.newest_grid.clear()
+            self.newest_grid.reserve(n)
         self._grid.reserve(n)
         finite, new_pts, new_keys, done_newest, done_kept = _take_cloud(
             pts, self.voxel_m, self._voxels.table, self._voxels.bits, self.newest_grid.arrays,

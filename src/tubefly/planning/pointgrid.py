@@ -566,6 +566,11 @@ class PointGrid:
         if self._removed > 3 * self.size + 4096:
             self._rehash(int(self._meta[2]))
 
+    @property
+    def capacity(self) -> int:
+        """Points the storage holds before it grows."""
+        return self._pts.shape[0]
+
     def reserve(self, m: int) -> None:
         """Make room for ``m`` more points."""
         if int(self._meta[0]) + m > self._pts.shape[0]:
