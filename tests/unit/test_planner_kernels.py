@@ -462,6 +462,29 @@ def test_the_check_reads_its_fine_grid_only_as_far_as_it_evaluates_it(seed: int)
         )
 
 
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("kind", ["views", "clouds"])
+def test_checking_rows_of_a_batch_is_checking_that_subset(seed: int, kind: str) -> None:
+    """``rows`` (the search's batches, gathered in the kernel) = the smaller batch itself."""
+    rng = np.random.default_rng(500 + seed)
+    if kind == "clouds":
+        memory = CloudMemory(k=10)
+        cloud = pole_cloud(np.random.default_rng(100 + seed), n_poles=10, ground=False)
+        memory.add(0.0, cloud, np.array([-3.0, 0.0, 1.5]), 0.0)
+    else:
+        memory = flown_map(seed)
+    n = int(rng.integers(2, 26))
+    seg = random_batch(rng, n, (float(rng.uniform(-1, 3)), float(rng.uniform(-1, 1)), 1.5))
+    rows = rng.permutation(n)[: int(rng.integers(1, n + 1))].astype(np.int64)
+    tau0 = rng.uniform(0.0, 0.3, len(rows))
+    kw = dict(buffer_m=float(rng.uniform(0.3, 0.7)), length_m=5.5, config=CFG)
+    subset = Segments(seg.t[rows], seg.p[rows], seg.v[rows], seg.a[rows], seg.j[rows])
+    assert_same(
+        check_primitives(seg, tau0, memory, rows=rows, **kw),
+        check_primitives(subset, tau0, memory, **kw),
+    )
+
+
 # -------------------------------------------------------------------------- primitives
 def test_velocity_change_fast_path_is_the_general_one() -> None:
     rng = np.random.default_rng(11)

@@ -491,12 +491,24 @@ def _backup_times(
 
 
 @njit(cache=True)
+def _take_rows(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``x[rows]`` for a batch of profiles ``(n, 3, S)``."""
+    out = np.empty((rows.shape[0], x.shape[1], x.shape[2]))
+    for r in range(rows.shape[0]):
+        for i in range(x.shape[1]):
+            for k in range(x.shape[2]):
+                out[r, i, k] = x[rows[r], i, k]
+    return out
+
+
+@njit(cache=True)
 def _check_grid(
-    t: np.ndarray,
-    p: np.ndarray,
-    v: np.ndarray,
-    a: np.ndarray,
-    j: np.ndarray,
+    t_all: np.ndarray,
+    p_all: np.ndarray,
+    v_all: np.ndarray,
+    a_all: np.ndarray,
+    j_all: np.ndarray,
+    rows: np.ndarray,
     tau0: np.ndarray,
     observe: np.ndarray,
     fence: np.ndarray,
@@ -517,9 +529,12 @@ def _check_grid(
     min_commit, observed margin, near_m, take-off clearing x, y, radius); ``grids``:
     the two point grids' arrays (:attr:`~tubefly.planning.pointgrid.PointGrid.arrays`);
     ``views`` and ``frustum`` the observed-space records (``obs_mode`` 1 and 2; 0:
-    everything observed).
+    everything observed). The primitives checked are ``rows`` of the batch ``t_all``...
+    (the candidates of one search, so that the batch is gathered here).
     """
     h, finest = cfg[0], cfg[1]
+    t, p, v = _take_rows(t_all, rows), _take_rows(p_all, rows), _take_rows(v_all, rows)
+    a, j = _take_rows(a_all, rows), _take_rows(j_all, rows)
     fine, tf, sf, bf, sel, n_s = _prepare(t, p, v, a, j, tau0, length, h, finest, int(cfg[2]))
     unknown = _cut(
         fine, tf, sf, sel, n_s, _NO_OBS, observe, length, observed_only, fence, use_fence,
@@ -554,6 +569,43 @@ def _check_grid(
 
 
 _CFG: dict[int, tuple[PlannerConfig, np.ndarray]] = {}
+_VECTORS: dict[tuple, tuple[PlannerConfig, np.ndarray]] = {}
+
+
+def _kernel_config(
+    config: PlannerConfig, buffer_m: float, clearing: tuple[float, float, float] | None
+) -> np.ndarray:
+    """:func:`_config_vector` with the take-off ``clearing`` (x, y, radius), once per value.
+
+    Shared between calls, so never written: the kernels only read it (a cycle checks with
+    one or two buffers; a read-only flag would make numba compile them again).
+    """
+    key = (id(config), buffer_m, clearing)
+    hit = _VECTORS.get(key)
+    if hit is None or hit[0] is not config:
+        vec = _config_vector(config, buffer_m)
+        if clearing is not None:
+            vec[10:13] = clearing
+        if len(_VECTORS) > 64:
+            _VECTORS.clear()
+        hit = _VECTORS[key] = (config, vec)
+    return hit[1]
+
+
+_BOXES: dict[int, tuple[tuple[np.ndarray, np.ndarray], np.ndarray]] = {}
+
+
+def _fence_box(fence: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The fence's corners as the kernels take them, (2, 3), once per fence tuple.
+
+    The planner hands the same tuple for the same buffer (its corners never modified).
+    """
+    hit = _BOXES.get(id(fence))
+    if hit is None or hit[0] is not fence:
+        if len(_BOXES) > 64:
+            _BOXES.clear()
+        hit = _BOXES[id(fence)] = (fence, np.array([fence[0], fence[1]], dtype=np.float64))
+    return hit[1]
 
 
 def _config_vector(config: PlannerConfig, buffer_m: float) -> np.ndarray:
@@ -596,6 +648,7 @@ def check_primitives(
     config: PlannerConfig,
     observe: np.ndarray | None = None,
     fence: tuple[np.ndarray, np.ndarray] | None = None,
+    rows: np.ndarray | None = None,
 ) -> CheckResult:
     """Check a batch of primitives against the map: batched sphere tracing.
 
@@ -649,6 +702,8 @@ def check_primitives(
             geofence, already inset by the buffer); a path is cut at its last sample
             inside, like at unobserved space, except that one starting outside may go
             on as long as it gets no further out on any axis.
+        rows: (n,) int64, the primitives of ``seg`` to check (default: all of them, n
+            = its batch size); ``tau0``, ``observe`` and the result follow ``rows``.
 
     Beyond RTIP.md, the result also holds the certified backup of each primitive
     (``backup_t_rel``): the latest sample from which a jerk-limited stop along the path
@@ -657,28 +712,32 @@ def check_primitives(
     """
     b = float(buffer_m)
     length = float(length_m)
-    n = seg.t.shape[0]
-    t, p, v, a, j = (
-        np.ascontiguousarray(x, dtype=np.float64) for x in (seg.t, seg.p, seg.v, seg.a, seg.j)
-    )
+    if rows is None:
+        n = seg.t.shape[0]
+        rows = _all_rows(n)
+    else:
+        n = rows.shape[0]
+    t = np.ascontiguousarray(seg.t, dtype=np.float64)
+    p = np.ascontiguousarray(seg.p, dtype=np.float64)
+    v = np.ascontiguousarray(seg.v, dtype=np.float64)
+    a = np.ascontiguousarray(seg.a, dtype=np.float64)
+    j = np.ascontiguousarray(seg.j, dtype=np.float64)
     tau0 = np.ascontiguousarray(np.asarray(tau0, dtype=np.float64).reshape(n))
     obs_mask = np.ones(n, dtype=np.bool_) if observe is None else np.asarray(observe, dtype=bool)
     use_fence = fence is not None
-    box = _NO_FENCE if fence is None else np.array([fence[0], fence[1]], dtype=np.float64)
-    cfg = _config_vector(config, b)
-    clearing = getattr(memory, "clearing", None)
-    if clearing is not None:
-        cfg[10:13] = clearing
+    box = _NO_FENCE if fence is None else _fence_box(fence)
+    cfg = _kernel_config(config, b, getattr(memory, "clearing", None))
     grid = getattr(memory, "kernel_inputs", None)
     if grid is not None:
         grids, cell, views, frustum, mode = grid(config)
         (free, coll, clear, t_end, backup, obst), rounds, n_q = _check_grid(
-            t, p, v, a, j, tau0, obs_mask, box, use_fence, b, length, cfg,
+            t, p, v, a, j, rows, tau0, obs_mask, box, use_fence, b, length, cfg,
             bool(config.observed_only), grids, cell, views, frustum, mode,
         )  # fmt: skip
         return CheckResult(free, coll, clear, t_end, rounds, n_q, backup, obst)
     # any other memory (R-TIP's four clouds): its own observed test and distances,
     # between compiled rounds
+    t, p, v, a, j = (x[rows] for x in (t, p, v, a, j))
     fine, tf, sf, bf, sel, n_s = _prepare(
         t, p, v, a, j, tau0, length, cfg[0], cfg[1], config.trace_max_grid
     )
@@ -714,6 +773,19 @@ def check_primitives(
         fine, tf, sf, sel, n_s, fail, unknown, length, cfg[4], cfg[5], cfg[6], cfg[7]
     )
     return CheckResult(free, coll, clear, t_end, rounds, n_queries, backup, obst)
+
+
+_ROWS: dict[int, np.ndarray] = {}
+
+
+def _all_rows(n: int) -> np.ndarray:
+    """``np.arange(n)`` (int64), once per n (never written)."""
+    rows = _ROWS.get(n)
+    if rows is None:
+        if len(_ROWS) > 64:
+            _ROWS.clear()
+        rows = _ROWS[n] = np.arange(n, dtype=np.int64)
+    return rows
 
 
 _NO_FENCE = np.zeros((2, 3))

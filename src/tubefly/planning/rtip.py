@@ -205,8 +205,9 @@ from tubefly.planning.config import (
     PlanReport,
 )
 from tubefly.planning.guide import Guide
-from tubefly.planning.map import DepthView, PlannerMap
+from tubefly.planning.map import GRID_CELL_M, DepthView, PlannerMap
 from tubefly.planning.memory import CloudMemory
+from tubefly.planning.pointgrid import grid_distances
 from tubefly.planning.primitives import (
     PathStop,
     Primitive,
@@ -272,6 +273,23 @@ def _plan_samples(
             if not (math.isfinite(pts[r, i]) and out <= first + 1e-9):  # NaN: as numpy's
                 fence_ok = False
     return pts, sum_np(chords), chords.max(), fence_ok
+
+
+@njit(cache=True)
+def _nearest_of(
+    q: np.ndarray,
+    ub: float,
+    cells: np.ndarray,
+    cols: np.ndarray,
+    boxes: np.ndarray,
+    used: np.ndarray,
+    pts: np.ndarray,
+    nxt: np.ndarray,
+    meta: np.ndarray,
+    cell: float,
+) -> float:
+    """The least of :func:`~tubefly.planning.pointgrid.grid_distances` over ``q``, m."""
+    return grid_distances(q, ub, cells, cols, boxes, used, pts, nxt, meta, cell).min()
 
 
 # ========================================================================== planner
@@ -370,11 +388,9 @@ class RtipPlanner:
         lo = np.full(3, -np.inf) if fence is None else np.asarray(fence[0], dtype=float)
         hi = np.full(3, np.inf) if fence is None else np.asarray(fence[1], dtype=float)
         self._box = (lo.reshape(3).copy(), hi.reshape(3).copy())
-        # the last fence_for: (buffer, floor buffer) -> (lo, hi), not to be modified
-        self._fence_memo: tuple[tuple[float, float] | None, tuple[np.ndarray, np.ndarray]] = (
-            None,
-            self._box,
-        )
+        # fence_for's answers, (buffer, floor buffer) -> (lo, hi), not to be modified: a
+        # cycle asks for two buffers (the plan's re-check and the search's)
+        self._fence_memo: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
         self._guide = (
             Guide(
                 self.goal,
@@ -509,12 +525,15 @@ class RtipPlanner:
         lo, hi = self._box
         b = float(buffer_m)
         key = (b, self._floor_buffer_m)
-        if self._fence_memo[0] == key:  # asked a few times a cycle, with one buffer
-            return self._fence_memo[1]
+        hit = self._fence_memo.get(key)
+        if hit is not None:
+            return hit
         floor = max(self.config.z_min_m, b, lo[2] + b, self._floor_buffer_m)
         flo = np.array([lo[0] + b, lo[1] + b, floor])
         fhi = np.array([hi[0] - b, hi[1] - b, min(self.config.z_max_m, hi[2] - b)])
-        self._fence_memo = (key, (flo, fhi))
+        if len(self._fence_memo) >= 8:  # the buffer changes with the boundary layer
+            self._fence_memo.clear()
+        self._fence_memo[key] = (flo, fhi)
         return flo, fhi
 
     def plan_clear(self, t_s: float, buffer_m: float, *, newest_only: bool = False) -> bool:
@@ -543,14 +562,15 @@ class RtipPlanner:
         )  # fmt: skip
         if length < 1e-3:
             return self._point_clear(pts[0], buffer_m)
-        memory = (
-            self.memory.newest_only()
-            if newest_only and isinstance(self.memory, PlannerMap)
-            else self.memory
-        )
+        if newest_only and isinstance(self.memory, PlannerMap):
+            memory = self.memory.newest_only()
+            near = self.memory.newest_grid.arrays
+            nearest = _nearest_of(pts, buffer_m + gap + 1e-3, *near, GRID_CELL_M)
+        else:
+            memory = self.memory
+            nearest = float(memory.distance(pts, buffer_m + gap + 1e-3).min())
         # most frames: no point anywhere near the samples (spheres between them overlap)
-        near = memory.distance(pts, buffer_m + gap + 1e-3)
-        if fence_ok and float(near.min()) > buffer_m + 0.5 * gap:
+        if fence_ok and nearest > buffer_m + 0.5 * gap:
             return True
         seg = s.translated(plan.offset_m)
         one = Segments(*(x[None] for x in (seg.t, seg.p, seg.v, seg.a, seg.j)))
@@ -1081,13 +1101,14 @@ class RtipPlanner:
             """Check candidates ``idx``; fill the cache."""
             sel = np.array(idx, dtype=np.int64)
             res = check_primitives(
-                subset_segments(cands, sel),
+                cands,
                 np.zeros(len(sel)),
                 self.memory,
                 buffer_m=buffer_m,
                 length_m=length,
                 config=self.config,
                 fence=fence,
+                rows=sel,
             )
             total = candidate_costs(costs[sel], res, config=self.config)
             if min_clear_m > 0.0:
