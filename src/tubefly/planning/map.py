@@ -331,7 +331,7 @@ def _take_cloud(
             new_key[m] = key
             m += 1
         k += 1
-    finite = finite[:k].copy()
+    finite = finite[:k]
     new_pts = finite[new_idx[:m]]
     cells, cols, boxes, used, pts, nxt, meta = newest
     grid_clear(cells, cols, used, meta)
