@@ -602,8 +602,11 @@ def test_primitives_start_from_the_reference_not_the_estimate() -> None:
 
 def test_bench_planner_reports_its_keys() -> None:
     out = bench_planner(repeats=20)
-    for key in ("replan_ms_median", "replan_ms_p99", "full_replan_ms_median"):
+    keys = ("replan_ms_median", "replan_ms_p99", "full_replan_ms_median", "replan_cpu_ms_median")
+    for key in (*keys, "full_replan_cpu_ms_median"):
         assert np.isfinite(out[key]) and out[key] > 0.0
+    # a cycle's CPU time is part of its wall time (the latency starts after the call)
+    assert out["replan_cpu_ms_median"] <= 1.5 * out["replan_ms_median"]
 
 
 def test_the_fence_floor_holds_the_vertical_tube_it_was_given() -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from tubefly.bench.synthetic import fly_synthetic, random_forest
-from tubefly.planning.config import PlannerConfig, PlannerStatus
+from tubefly.planning.config import PlannerConfig, PlannerStatus, PlanReport
 from tubefly.planning.rtip import RtipPlanner
 
 
@@ -21,21 +23,26 @@ def bench_planner(repeats: int = 200) -> dict[str, float]:
       re-checked, and a new one searched when it is beaten or blocked);
     - ``full_replan_ms_median``, ``full_replan_ms_p99``: the same frames with the
       current primitive dropped, so the whole candidate search runs each time;
-    - ``candidates_checked_mean``: candidates checked per cycle (full search).
+    - ``candidates_checked_mean``: candidates checked per cycle (full search);
+    - ``replan_cpu_ms_median``, ``full_replan_cpu_ms_median``: the same cycles' median
+      thread CPU time (``time.thread_time``), which time a shared machine gives other
+      jobs does not inflate: for comparing code in runs of a noisy hour (the cloud's
+      map insert included, like the latency).
     """
     cfg = PlannerConfig(takeoff_wait_s=0.0)
     buffer = 0.3 + 0.5 / 3.0
-    lat: list[float] = []
-    lat_full: list[float] = []
+    lat: dict[bool, list[float]] = {False: [], True: []}
+    cpu: dict[bool, list[float]] = {False: [], True: []}
     checked: list[float] = []
     seed = 0
-    while min(len(lat), len(lat_full)) < repeats and seed < 50:
+    while min(len(lat[False]), len(lat[True])) < repeats and seed < 50:
         rng = np.random.default_rng(seed)
         poles = random_forest(rng)
-        for force, sink in ((False, lat), (True, lat_full)):
+        for force in (False, True):
             planner = RtipPlanner(
                 cfg, start_position=np.array([0.0, 0.0, 1.5]), goal=np.array([80.0, 0.0, 1.5])
             )
+            cycle_cpu_ms = _timed_cpu(planner)
             warm_s = cfg.memory_period_s * cfg.memory_clouds
             reports = fly_synthetic(
                 planner,
@@ -44,21 +51,38 @@ def bench_planner(repeats: int = 200) -> dict[str, float]:
                 buffer_m=buffer,
                 force_replan=force,
             ).reports
-            full = [
-                r
-                for r in reports
-                if r.t_s >= cfg.memory_period_s * cfg.memory_clouds
-                and r.status in (PlannerStatus.CRUISE, PlannerStatus.EMERGENCY_STOP)
-            ]
-            sink.extend(r.latency_ms for r in full)
-            if force:
-                checked.extend(r.n_candidates_checked for r in full)
+            for r, cpu_ms in zip(reports, cycle_cpu_ms, strict=True):
+                if r.t_s >= warm_s and r.status in (
+                    PlannerStatus.CRUISE,
+                    PlannerStatus.EMERGENCY_STOP,
+                ):
+                    lat[force].append(r.latency_ms)
+                    cpu[force].append(cpu_ms)
+                    if force:
+                        checked.append(r.n_candidates_checked)
         seed += 1
-    a, b = np.array(lat[:repeats]), np.array(lat_full[:repeats])
+    a, b = np.array(lat[False][:repeats]), np.array(lat[True][:repeats])
     return {
         "replan_ms_median": float(np.median(a)),
         "replan_ms_p99": float(np.percentile(a, 99)),
         "full_replan_ms_median": float(np.median(b)),
         "full_replan_ms_p99": float(np.percentile(b, 99)),
         "candidates_checked_mean": float(np.mean(checked)) if checked else 0.0,
+        "replan_cpu_ms_median": float(np.median(cpu[False][:repeats])),
+        "full_replan_cpu_ms_median": float(np.median(cpu[True][:repeats])),
     }
+
+
+def _timed_cpu(planner: RtipPlanner) -> list[float]:
+    """Wrap ``planner.on_cloud`` so that each cycle's thread CPU time (ms) is recorded."""
+    times: list[float] = []
+    on_cloud = planner.on_cloud
+
+    def timed(*args: object, **kwargs: object) -> PlanReport:
+        t0 = time.thread_time()
+        report = on_cloud(*args, **kwargs)
+        times.append((time.thread_time() - t0) * 1e3)
+        return report
+
+    planner.on_cloud = timed  # type: ignore[method-assign]
+    return times
