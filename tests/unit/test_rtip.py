@@ -749,3 +749,65 @@ def test_where_the_backup_took_over_the_guide_sees_an_obstacle_for_a_while() -> 
     pl = RtipPlanner(CFG, start_position=CRUISE, goal=np.array([30.0, 0.0, 1.5]))
     fly_synthetic(pl, poles, duration_s=6.0, buffer_m=BUFFER, control_hz=120, layer_can_thin=True)
     assert pl.counters.backup_stops >= 1 and not pl._blocked_spots
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_search_is_the_python_one(seed: int) -> None:
+    """_search_grid (the search in one kernel) against the Python search, which
+    ``record_checks`` keeps: the same reports cycle by cycle through dense forests
+    (searches that keep the plan, that find nothing free, backup and emergency stops)."""
+    rng = np.random.default_rng(40 + seed)
+    poles = random_forest(rng, n_poles=260, x_range_m=(8.0, 40.0), y_range_m=(-6.0, 6.0))
+    runs, searches = [], []
+    for record in (False, True):
+        planner = RtipPlanner(
+            PlannerConfig(takeoff_wait_s=0.0),
+            start_position=np.array([0.0, 0.0, 1.5]),
+            goal=np.array([45.0, 0.0, 1.5]),
+        )
+        planner.record_checks = record
+        seen: list[tuple] = []
+        search = planner._search
+
+        def kept(*args, _search=search, _seen=seen, **kwargs):
+            out = _search(*args, **kwargs)
+            _seen.append(
+                (
+                    out.chosen,
+                    out.n_checked,
+                    out.goal_free,
+                    out.clear_m,
+                    out.t_end_rel,
+                    out.backup_rel,
+                    list(out.clear_all.items()),
+                )
+            )
+            return out
+
+        planner._search = kept
+        reports = fly_synthetic(planner, poles, duration_s=12.0, buffer_m=BUFFER).reports
+        runs.append(
+            [
+                (
+                    r.replanned,
+                    r.status,
+                    r.direction.tobytes(),
+                    r.n_candidates_checked,
+                    r.clear_length_m,
+                    r.clear_until_s,
+                    r.branch_s,
+                    r.goal_path_clear,
+                    r.blocked,
+                )
+                for r in reports
+            ]
+        )
+        searches.append(seen)
+    assert runs[0] == runs[1]
+    assert len(searches[0]) > 100 and searches[0] == searches[1]
+    statuses = {r[1] for r in runs[0]}
+    assert PlannerStatus.CRUISE.value in statuses
+    # the searches went through their branches: kept plans, new ones, nothing free
+    chosen = [s[0] for s in searches[0]]
+    assert -1 in chosen and None in chosen and any(c is not None and c >= 0 for c in chosen)
+    assert PlannerStatus.BACKUP_STOP.value in statuses

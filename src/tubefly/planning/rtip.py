@@ -196,7 +196,7 @@ from tubefly.planning.candidates import (
     segment_positions,
     subset_segments,
 )
-from tubefly.planning.check import check_primitives
+from tubefly.planning.check import _check_grid, _fence_box, _kernel_config, check_primitives
 from tubefly.planning.config import (
     MapKind,
     PlannerConfig,
@@ -218,7 +218,7 @@ from tubefly.planning.primitives import (
     stopping_distance_along,
     sum_np,
 )
-from tubefly.planning.select import candidate_costs, stop_primitive
+from tubefly.planning.select import _total_costs, candidate_costs, stop_primitive
 from tubefly.planning.yaw import YawSegment, yaw_segment
 from tubefly.rotation import wrap_angle, yaw_of
 from tubefly.types import Reference, State
@@ -290,6 +290,242 @@ def _nearest_of(
 ) -> float:
     """The least of :func:`~tubefly.planning.pointgrid.grid_distances` over ``q``, m."""
     return grid_distances(q, ub, cells, cols, boxes, used, pts, nxt, meta, cell).min()
+
+
+@njit(cache=True)
+def _search_grid(
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    costs: np.ndarray,
+    sizes: np.ndarray,
+    keep_current: bool,
+    cur_cost: float,
+    with_goal: bool,
+    min_clear: float,
+    late_weight: float,
+    range_m: float,
+    fence: np.ndarray,
+    b: float,
+    length: float,
+    cfg: np.ndarray,
+    observed_only: bool,
+    grids: tuple,
+    cell: float,
+    views: tuple,
+    frustum: tuple,
+    obs_mode: int,
+) -> tuple:
+    """:meth:`RtipPlanner._search` against a map of point grids, in one compiled call.
+
+    The candidates ``(t, p, v, a, j)`` with direction costs ``costs`` are checked in
+    batches (``sizes`` first, then all the rest), each by
+    :func:`~tubefly.planning.check._check_grid` with the other arguments, as
+    ``_search`` does with :func:`~tubefly.planning.check.check_primitives`. Returns
+    ``(chosen, found, checked in order (m,), their clear lengths (m,), checked (n,),
+    feasible (n,), clear (n,), certified end (n,), backup (n,))``: ``chosen`` is -1 to
+    keep the current primitive (``keep_current``), -2 for none; ``found``, whether a
+    feasible one was found (else the least finite cost is chosen, without
+    ``keep_current``).
+    """
+    n = costs.shape[0]
+    order = np.argsort(costs, kind="mergesort")  # stable, like the Python's
+    checked = np.zeros(n, dtype=np.bool_)
+    feasible = np.zeros(n, dtype=np.bool_)
+    total = np.full(n, np.inf)
+    clear = np.zeros(n)
+    t_end = np.zeros(n)
+    backup = np.zeros(n)
+    seq = np.empty(n, dtype=np.int64)
+    state = np.zeros(2, dtype=np.int64)  # entries of seq, sizes used
+    if keep_current:
+        cheaper = np.empty(n, dtype=np.int64)
+        m = 0
+        for k in order:
+            if costs[k] < cur_cost:
+                cheaper[m] = k
+                m += 1
+        cheaper = cheaper[:m]
+        first_n = min(_next_size(sizes, state, n), m)
+        has_goal = False
+        for q in range(first_n):
+            has_goal = has_goal or cheaper[q] == 0
+        first = np.empty(first_n + 1, dtype=np.int64)
+        start = 0
+        if with_goal and not has_goal:
+            first[0] = 0
+            start = 1
+        for q in range(first_n):
+            first[start + q] = cheaper[q]
+        if start + first_n > 0:
+            _search_batch(
+                first[: start + first_n], t, p, v, a, j, costs, min_clear, late_weight,
+                range_m, fence, b, length, cfg, observed_only, grids, cell, views, frustum,
+                obs_mode, checked, feasible, total, clear, t_end, backup, seq, state,
+            )  # fmt: skip
+        chosen = _first_free(
+            cheaper, sizes, t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
+            length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
+            feasible, total, clear, t_end, backup, seq, state,
+        )  # fmt: skip
+        found = chosen >= 0
+        if not found:
+            chosen = -1
+        found = chosen >= 0
+    else:
+        chosen = _first_free(
+            order, sizes, t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
+            length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
+            feasible, total, clear, t_end, backup, seq, state,
+        )  # fmt: skip
+        found = chosen >= 0
+        if not found:  # none free: the least finite cost (ties: the lower index)
+            best = np.inf
+            for k in range(n):
+                if checked[k] and math.isfinite(total[k]) and total[k] < best:
+                    best, chosen = total[k], k
+    m_seq = state[0]
+    checked_seq = seq[:m_seq].copy()
+    clear_seq = np.empty(m_seq)
+    for q in range(m_seq):
+        clear_seq[q] = clear[checked_seq[q]]
+    return chosen, found, checked_seq, clear_seq, checked, feasible, clear, t_end, backup
+
+
+@njit(cache=True)
+def _next_size(sizes: np.ndarray, state: np.ndarray, n: int) -> int:
+    """The next batch size of :func:`_search_grid` (then all: ``n``)."""
+    i = state[1]
+    state[1] = i + 1
+    return sizes[i] if i < sizes.shape[0] else n
+
+
+@njit(cache=True)
+def _first_free(
+    lst: np.ndarray,
+    sizes: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    costs: np.ndarray,
+    min_clear: float,
+    late_weight: float,
+    range_m: float,
+    fence: np.ndarray,
+    b: float,
+    length: float,
+    cfg: np.ndarray,
+    observed_only: bool,
+    grids: tuple,
+    cell: float,
+    views: tuple,
+    frustum: tuple,
+    obs_mode: int,
+    checked: np.ndarray,
+    feasible: np.ndarray,
+    total: np.ndarray,
+    clear: np.ndarray,
+    t_end: np.ndarray,
+    backup: np.ndarray,
+    seq: np.ndarray,
+    state: np.ndarray,
+) -> int:
+    """The first feasible candidate of ``lst``, checking the next batch where unchecked.
+
+    A batch is the next size's worth of the unchecked candidates from there on (the
+    Python's ``first_free``); -2 when none is feasible.
+    """
+    n = costs.shape[0]
+    for pos in range(lst.shape[0]):
+        k = lst[pos]
+        if not checked[k]:
+            size = _next_size(sizes, state, n)
+            rows = np.empty(min(size, lst.shape[0] - pos), dtype=np.int64)
+            m = 0
+            for q in range(pos, lst.shape[0]):
+                if m == rows.shape[0]:
+                    break
+                if not checked[lst[q]]:
+                    rows[m] = lst[q]
+                    m += 1
+            _search_batch(
+                rows[:m], t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
+                length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
+                feasible, total, clear, t_end, backup, seq, state,
+            )  # fmt: skip
+        if feasible[k]:
+            return k
+    return -2
+
+
+@njit(cache=True)
+def _search_batch(
+    rows: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    costs: np.ndarray,
+    min_clear: float,
+    late_weight: float,
+    range_m: float,
+    fence: np.ndarray,
+    b: float,
+    length: float,
+    cfg: np.ndarray,
+    observed_only: bool,
+    grids: tuple,
+    cell: float,
+    views: tuple,
+    frustum: tuple,
+    obs_mode: int,
+    checked: np.ndarray,
+    feasible: np.ndarray,
+    total: np.ndarray,
+    clear: np.ndarray,
+    t_end: np.ndarray,
+    backup: np.ndarray,
+    seq: np.ndarray,
+    state: np.ndarray,
+) -> None:
+    """Check candidates ``rows`` (the Python's ``run``): their entries, in this order."""
+    m = rows.shape[0]
+    use_fence = fence.shape[0] == 2  # (True, typed: a literal would compile the check again)
+    (free, _, clear_m, t_end_rel, backup_t, _), _, _ = _check_grid(
+        t, p, v, a, j, rows, np.zeros(m), np.ones(m, dtype=np.bool_), fence, use_fence, b,
+        length, cfg, observed_only, grids, cell, views, frustum, obs_mode,
+    )  # fmt: skip
+    dir_cost = np.empty(m)
+    for q in range(m):
+        dir_cost[q] = costs[rows[q]]
+    cost = _total_costs(dir_cost, free, clear_m, backup_t, late_weight, range_m)
+    for q in range(m):
+        k = rows[q]
+        c = cost[q] if (min_clear <= 0.0 or clear_m[q] >= min_clear) else np.inf
+        checked[k] = True
+        total[k] = c
+        feasible[k] = free[q] and math.isfinite(c)
+        clear[k], t_end[k], backup[k] = clear_m[q], t_end_rel[q], backup_t[q]
+        seq[state[0]] = k
+        state[0] += 1
+
+
+_NO_SIZES = np.zeros(0, dtype=np.int64)
+"""No batch sizes (:func:`_search_grid` then checks all candidates at once)."""
+_SIZES: dict[tuple[int, ...], np.ndarray] = {}
+
+
+def _batch_sizes(sizes: tuple[int, ...]) -> np.ndarray:
+    """The config's batch sizes as :func:`_search_grid` takes them, once per value."""
+    arr = _SIZES.get(sizes)
+    if arr is None:
+        arr = _SIZES[sizes] = np.asarray(sizes, dtype=np.int64).reshape(-1)
+    return arr
 
 
 # ========================================================================== planner
@@ -1088,11 +1324,17 @@ class RtipPlanner:
         law needs to know whether it is free). After a search that found no free
         candidate, and while stopping, all candidates are checked in one batch.
         """
+        hard = self.status is not PlannerStatus.CRUISE or self._nothing_free
+        fence = self.fence_for(buffer_m)
+        grid = getattr(self.memory, "kernel_inputs", None)
+        if grid is not None and not self.record_checks:
+            return self._search_compiled(
+                cands, costs, with_goal, keep_current, cur_cost, buffer_m, length,
+                min_clear_m, hard, fence,
+            )  # fmt: skip
         out = _Search()
         cache: dict[int, tuple[bool, float, float, float, float]] = {}
-        hard = self.status is not PlannerStatus.CRUISE or self._nothing_free
         sizes = iter([] if hard else [*self.config.batch_sizes])
-        fence = self.fence_for(buffer_m)
 
         def next_size() -> int:
             return next(sizes, len(costs))
@@ -1169,6 +1411,52 @@ class RtipPlanner:
             finite = [(cache[m][1], m) for m in order if math.isfinite(cache[m][1])]
             k = min(finite)[1] if finite else None
         return finish(k)
+
+    def _search_compiled(
+        self,
+        cands: Segments,
+        costs: np.ndarray,
+        with_goal: bool,
+        keep_current: bool,
+        cur_cost: float,
+        buffer_m: float,
+        length: float,
+        min_clear_m: float,
+        hard: bool,
+        fence: tuple[np.ndarray, np.ndarray],
+    ) -> _Search:
+        """:meth:`_search` in one kernel (:func:`_search_grid`), for a map of point grids.
+
+        The same batches, checks and choice as the Python search (which serves other
+        memories and ``record_checks``; ``tests/unit/test_rtip.py`` compares the two).
+        """
+        cfg = self.config
+        b = float(buffer_m)
+        grids, cell, views, frustum, mode = self.memory.kernel_inputs(cfg)
+        sizes = _NO_SIZES if hard else _batch_sizes(cfg.batch_sizes)
+        chosen, found, seq, seq_clear, checked, feasible, clear, t_end, backup = _search_grid(
+            cands.t, cands.p, cands.v, cands.a, cands.j,
+            np.ascontiguousarray(costs, dtype=np.float64), sizes, bool(keep_current),
+            float(cur_cost), bool(with_goal), float(min_clear_m),
+            float(cfg.late_collision_weight), float(cfg.sensor_range_m), _fence_box(fence),
+            b, float(length), _kernel_config(cfg, b, getattr(self.memory, "clearing", None)),
+            bool(cfg.observed_only), grids, cell, views, frustum, mode,
+        )  # fmt: skip
+        out = _Search(n_checked=len(seq))
+        out.clear_all = dict(zip(seq.tolist(), seq_clear.tolist(), strict=True))
+        if with_goal and checked[0]:
+            out.goal_free = bool(feasible[0])
+        if keep_current:
+            self._nothing_free = False
+        else:
+            self._nothing_free = not found
+        if chosen >= 0:
+            out.chosen = int(chosen)
+            out.clear_m, out.t_end_rel = float(clear[chosen]), float(t_end[chosen])
+            out.backup_rel = float(backup[chosen])
+        elif chosen == -1:
+            out.chosen = -1
+        return out
 
     def _push(self, t_s: float, prim: Primitive | PathStop) -> None:
         """Follow ``prim`` from ``t_s`` on, dropping whatever was scheduled from then."""
