@@ -304,42 +304,37 @@ def _search_grid(
     keep_current: bool,
     cur_cost: float,
     with_goal: bool,
-    min_clear: float,
-    late_weight: float,
-    range_m: float,
-    fence: np.ndarray,
-    b: float,
-    length: float,
-    cfg: np.ndarray,
-    observed_only: bool,
-    grids: tuple,
-    cell: float,
-    views: tuple,
-    frustum: tuple,
-    obs_mode: int,
+    select: tuple,
+    check: tuple,
 ) -> tuple:
     """:meth:`RtipPlanner._search` against a map of point grids, in one compiled call.
 
     The candidates ``(t, p, v, a, j)`` with direction costs ``costs`` are checked in
     batches (``sizes`` first, then all the rest), each by
-    :func:`~tubefly.planning.check._check_grid` with the other arguments, as
-    ``_search`` does with :func:`~tubefly.planning.check.check_primitives`. Returns
-    ``(chosen, found, checked in order (m,), their clear lengths (m,), checked (n,),
-    feasible (n,), clear (n,), certified end (n,), backup (n,))``: ``chosen`` is -1 to
-    keep the current primitive (``keep_current``), -2 for none; ``found``, whether a
-    feasible one was found (else the least finite cost is chosen, without
-    ``keep_current``).
+    :func:`~tubefly.planning.check._check_grid` with the arguments ``check`` = ``(fence
+    corners, buffer, length, parameter vector, observed_only, grids, cell, views,
+    frustum, mode)``, as ``_search`` does with
+    :func:`~tubefly.planning.check.check_primitives`, and costed with ``select`` =
+    ``(min_clear, late collision weight, sensor range)``. Returns ``(chosen, found,
+    checked in order (m,), their clear lengths (m,), checked (n,), feasible (n,), clear
+    (n,), certified end (n,), backup (n,))``: ``chosen`` is -1 to keep the current
+    primitive (``keep_current``), -2 for none; ``found``, whether a feasible one was
+    found (else the least finite cost is chosen, without ``keep_current``).
     """
     n = costs.shape[0]
+    cands = (t, p, v, a, j)
     order = np.argsort(costs, kind="mergesort")  # stable, like the Python's
-    checked = np.zeros(n, dtype=np.bool_)
-    feasible = np.zeros(n, dtype=np.bool_)
-    total = np.full(n, np.inf)
-    clear = np.zeros(n)
-    t_end = np.zeros(n)
-    backup = np.zeros(n)
-    seq = np.empty(n, dtype=np.int64)
-    state = np.zeros(2, dtype=np.int64)  # entries of seq, sizes used
+    acc = (
+        np.zeros(n, dtype=np.bool_),  # checked
+        np.zeros(n, dtype=np.bool_),  # feasible
+        np.full(n, np.inf),  # total cost
+        np.zeros(n),  # clear length
+        np.zeros(n),  # certified end
+        np.zeros(n),  # backup branch
+        np.empty(n, dtype=np.int64),  # the checked, in order
+        np.zeros(2, dtype=np.int64),  # how many are; batch sizes used
+    )
+    checked, feasible, total, clear, t_end, backup, seq, state = acc
     if keep_current:
         cheaper = np.empty(n, dtype=np.int64)
         m = 0
@@ -360,26 +355,13 @@ def _search_grid(
         for q in range(first_n):
             first[start + q] = cheaper[q]
         if start + first_n > 0:
-            _search_batch(
-                first[: start + first_n], t, p, v, a, j, costs, min_clear, late_weight,
-                range_m, fence, b, length, cfg, observed_only, grids, cell, views, frustum,
-                obs_mode, checked, feasible, total, clear, t_end, backup, seq, state,
-            )  # fmt: skip
-        chosen = _first_free(
-            cheaper, sizes, t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
-            length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
-            feasible, total, clear, t_end, backup, seq, state,
-        )  # fmt: skip
+            _search_batch(first[: start + first_n], cands, costs, select, check, acc)
+        chosen = _first_free(cheaper, sizes, cands, costs, select, check, acc)
         found = chosen >= 0
         if not found:
             chosen = -1
-        found = chosen >= 0
     else:
-        chosen = _first_free(
-            order, sizes, t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
-            length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
-            feasible, total, clear, t_end, backup, seq, state,
-        )  # fmt: skip
+        chosen = _first_free(order, sizes, cands, costs, select, check, acc)
         found = chosen >= 0
         if not found:  # none free: the least finite cost (ties: the lower index)
             best = np.inf
@@ -406,44 +388,23 @@ def _next_size(sizes: np.ndarray, state: np.ndarray, n: int) -> int:
 def _first_free(
     lst: np.ndarray,
     sizes: np.ndarray,
-    t: np.ndarray,
-    p: np.ndarray,
-    v: np.ndarray,
-    a: np.ndarray,
-    j: np.ndarray,
+    cands: tuple,
     costs: np.ndarray,
-    min_clear: float,
-    late_weight: float,
-    range_m: float,
-    fence: np.ndarray,
-    b: float,
-    length: float,
-    cfg: np.ndarray,
-    observed_only: bool,
-    grids: tuple,
-    cell: float,
-    views: tuple,
-    frustum: tuple,
-    obs_mode: int,
-    checked: np.ndarray,
-    feasible: np.ndarray,
-    total: np.ndarray,
-    clear: np.ndarray,
-    t_end: np.ndarray,
-    backup: np.ndarray,
-    seq: np.ndarray,
-    state: np.ndarray,
+    select: tuple,
+    check: tuple,
+    acc: tuple,
 ) -> int:
     """The first feasible candidate of ``lst``, checking the next batch where unchecked.
 
     A batch is the next size's worth of the unchecked candidates from there on (the
     Python's ``first_free``); -2 when none is feasible.
     """
-    n = costs.shape[0]
+    checked, feasible = acc[0], acc[1]
+    state = acc[7]
     for pos in range(lst.shape[0]):
         k = lst[pos]
         if not checked[k]:
-            size = _next_size(sizes, state, n)
+            size = _next_size(sizes, state, costs.shape[0])
             rows = np.empty(min(size, lst.shape[0] - pos), dtype=np.int64)
             m = 0
             for q in range(pos, lst.shape[0]):
@@ -452,11 +413,7 @@ def _first_free(
                 if not checked[lst[q]]:
                     rows[m] = lst[q]
                     m += 1
-            _search_batch(
-                rows[:m], t, p, v, a, j, costs, min_clear, late_weight, range_m, fence, b,
-                length, cfg, observed_only, grids, cell, views, frustum, obs_mode, checked,
-                feasible, total, clear, t_end, backup, seq, state,
-            )  # fmt: skip
+            _search_batch(rows[:m], cands, costs, select, check, acc)
         if feasible[k]:
             return k
     return -2
@@ -464,36 +421,13 @@ def _first_free(
 
 @njit(cache=True)
 def _search_batch(
-    rows: np.ndarray,
-    t: np.ndarray,
-    p: np.ndarray,
-    v: np.ndarray,
-    a: np.ndarray,
-    j: np.ndarray,
-    costs: np.ndarray,
-    min_clear: float,
-    late_weight: float,
-    range_m: float,
-    fence: np.ndarray,
-    b: float,
-    length: float,
-    cfg: np.ndarray,
-    observed_only: bool,
-    grids: tuple,
-    cell: float,
-    views: tuple,
-    frustum: tuple,
-    obs_mode: int,
-    checked: np.ndarray,
-    feasible: np.ndarray,
-    total: np.ndarray,
-    clear: np.ndarray,
-    t_end: np.ndarray,
-    backup: np.ndarray,
-    seq: np.ndarray,
-    state: np.ndarray,
+    rows: np.ndarray, cands: tuple, costs: np.ndarray, select: tuple, check: tuple, acc: tuple
 ) -> None:
     """Check candidates ``rows`` (the Python's ``run``): their entries, in this order."""
+    t, p, v, a, j = cands
+    min_clear, late_weight, range_m = select
+    fence, b, length, cfg, observed_only, grids, cell, views, frustum, obs_mode = check
+    checked, feasible, total, clear, t_end, backup, seq, state = acc
     m = rows.shape[0]
     use_fence = fence.shape[0] == 2  # (True, typed: a literal would compile the check again)
     (free, _, clear_m, t_end_rel, backup_t, _), _, _ = _check_grid(
@@ -1434,13 +1368,16 @@ class RtipPlanner:
         b = float(buffer_m)
         grids, cell, views, frustum, mode = self.memory.kernel_inputs(cfg)
         sizes = _NO_SIZES if hard else _batch_sizes(cfg.batch_sizes)
+        select = (float(min_clear_m), float(cfg.late_collision_weight), float(cfg.sensor_range_m))
+        check = (
+            _fence_box(fence), b, float(length),
+            _kernel_config(cfg, b, getattr(self.memory, "clearing", None)),
+            bool(cfg.observed_only), grids, cell, views, frustum, mode,
+        )  # fmt: skip
         chosen, found, seq, seq_clear, checked, feasible, clear, t_end, backup = _search_grid(
             cands.t, cands.p, cands.v, cands.a, cands.j,
             np.ascontiguousarray(costs, dtype=np.float64), sizes, bool(keep_current),
-            float(cur_cost), bool(with_goal), float(min_clear_m),
-            float(cfg.late_collision_weight), float(cfg.sensor_range_m), _fence_box(fence),
-            b, float(length), _kernel_config(cfg, b, getattr(self.memory, "clearing", None)),
-            bool(cfg.observed_only), grids, cell, views, frustum, mode,
+            float(cur_cost), bool(with_goal), select, check,
         )  # fmt: skip
         out = _Search(n_checked=len(seq))
         out.clear_all = dict(zip(seq.tolist(), seq_clear.tolist(), strict=True))
