@@ -811,3 +811,16 @@ def test_the_compiled_search_is_the_python_one(seed: int) -> None:
     chosen = [s[0] for s in searches[0]]
     assert -1 in chosen and None in chosen and any(c is not None and c >= 0 for c in chosen)
     assert PlannerStatus.BACKUP_STOP.value in statuses
+
+
+def test_the_compiled_search_orders_costs_as_numpys_stable_sort() -> None:
+    from tubefly.planning.rtip import _stable_order
+
+    rng = np.random.default_rng(2)
+    for trial in range(2000):
+        n = int(rng.integers(0, 40))
+        if trial % 2:  # ties, NaN and infinities
+            x = rng.choice([0.0, 1.0, 2.5, np.nan, -1.0, np.inf], size=n)
+        else:
+            x = rng.normal(size=n)
+        np.testing.assert_array_equal(_stable_order(x), np.argsort(x, kind="stable"))

@@ -323,7 +323,7 @@ def _search_grid(
     """
     n = costs.shape[0]
     cands = (t, p, v, a, j)
-    order = np.argsort(costs, kind="mergesort")  # stable, like the Python's
+    order = _stable_order(costs)
     acc = (
         np.zeros(n, dtype=np.bool_),  # checked
         np.zeros(n, dtype=np.bool_),  # feasible
@@ -377,6 +377,27 @@ def _search_grid(
 
 
 @njit(cache=True)
+def _stable_order(x: np.ndarray) -> np.ndarray:
+    """``np.argsort(x, kind="stable")`` (NaN last) for a few values: an insertion sort.
+
+    (numba's merge sort compiles for half a second; a search has a few dozen values.)
+    """
+    order = np.arange(x.shape[0])
+    for i in range(1, x.shape[0]):
+        o = order[i]
+        key = x[o]
+        q = i
+        # move past every earlier value greater than key (NaN counts as the greatest)
+        while q > 0 and (
+            x[order[q - 1]] > key or (math.isnan(x[order[q - 1]]) and not math.isnan(key))
+        ):
+            order[q] = order[q - 1]
+            q -= 1
+        order[q] = o
+    return order
+
+
+@njit(cache=True, inline="always")
 def _next_size(sizes: np.ndarray, state: np.ndarray, n: int) -> int:
     """The next batch size of :func:`_search_grid` (then all: ``n``)."""
     i = state[1]
@@ -384,7 +405,7 @@ def _next_size(sizes: np.ndarray, state: np.ndarray, n: int) -> int:
     return sizes[i] if i < sizes.shape[0] else n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _first_free(
     lst: np.ndarray,
     sizes: np.ndarray,
@@ -419,7 +440,7 @@ def _first_free(
     return -2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _search_batch(
     rows: np.ndarray, cands: tuple, costs: np.ndarray, select: tuple, check: tuple, acc: tuple
 ) -> None:
