@@ -13,11 +13,11 @@ from tubefly.sim.scenario import load_scenario
 
 _SPLIT = """
 from tubefly.bench.warm import perceive_along_plan
-from tubefly.planning.check import _check_grid
+from tubefly.planning.rtip import _search_grid
 from tubefly.sim.kernel import fly_ticks
 from tubefly.sim.scenario import load_scenario
 perceive_along_plan(load_scenario("world1"), duration_s=4.0)
-print(len(fly_ticks.signatures), len(_check_grid.signatures))
+print(len(fly_ticks.signatures), len(_search_grid.signatures))
 """
 
 
@@ -36,9 +36,9 @@ def test_the_helper_compiles_the_planning_half_and_not_the_flight_loop() -> None
     out = subprocess.run(
         [sys.executable, "-c", _SPLIT], check=True, capture_output=True, text=True
     ).stdout.split()
-    loop_signatures, check_signatures = int(out[-2]), int(out[-1])
+    loop_signatures, search_signatures = int(out[-2]), int(out[-1])
     assert loop_signatures == 0  # the flight loop is the flight's own half
-    assert check_signatures >= 1  # the candidate check ran (the cruise was reached)
+    assert search_signatures >= 1  # the candidate search ran (the cruise was reached)
 
 
 def test_an_empty_cache_is_cold_and_the_warmed_one_is_not(tmp_path: Path) -> None:

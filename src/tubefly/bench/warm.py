@@ -107,14 +107,15 @@ def perceive_along_plan(scenario: Scenario, duration_s: float = 6.0) -> Flight |
 
 
 def _planning_cached() -> bool:
-    """Whether the compile cache holds the planner's candidate check (else: cold).
+    """Whether the compile cache holds the planner's candidate search (else: cold).
 
     Read from numba's cache of that kernel (its index file); where numba keeps it
-    elsewhere than this version knows, the cache is taken as warm (no helper).
+    elsewhere than this version knows, the cache is taken as warm (no helper). The
+    search, which calls the candidate check, is the planning half's costliest compile.
     """
-    from tubefly.planning.check import _check_grid
+    from tubefly.planning.rtip import _search_grid
 
-    index = getattr(getattr(getattr(_check_grid, "_cache", None), "_cache_file", None),
+    index = getattr(getattr(getattr(_search_grid, "_cache", None), "_cache_file", None),
                     "_index_path", None)  # fmt: skip
     return index is None or os.path.exists(index)
 
