@@ -212,7 +212,7 @@ def replay(directory: Path, web: bool, web_port: int) -> None:
 @click.option(
     "--no-cold",
     is_flag=True,
-    help="skip the first flight with an empty compile cache (about 30 s)",
+    help="skip the first flight with an empty compile cache (30-60 s)",
 )
 def bench(as_json: bool, repeats: int, no_cold: bool) -> None:
     """Per-component timings (medians, microseconds) and whole-flight speed."""

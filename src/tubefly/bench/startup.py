@@ -33,7 +33,7 @@ def bench_startup(repeats: int = 5, *, cold: bool = True) -> dict[str, float]:
 
     ``import_s``: ``python -c "import tubefly"``; ``help_s``: ``tubefly --help``;
     ``warm_start_s``: ``tubefly fly world1 --json`` with the compile cache as it is;
-    ``cold_start_s`` (with ``cold``): the same with an empty cache (one run, about 30 s
+    ``cold_start_s`` (with ``cold``): the same with an empty cache (one run, 30-60 s
     on a 2-core machine: every kernel compiled, the perception and planning half in
     :class:`~tubefly.bench.warm.CompileHelper`'s second process); ``casc_first_update_s``
     (with ``cold``): a process's first CASC ``update``, also with an empty cache.
