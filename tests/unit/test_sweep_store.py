@@ -21,7 +21,9 @@ from tubefly.errors import ConfigError
 from tubefly.experiments import sweeps as sw
 from tubefly.experiments.sweeps import runner as runner_module
 from tubefly.experiments.sweeps.commands import sweep, sweep_report
+from tubefly.experiments.sweeps.report import platform_note
 from tubefly.experiments.sweeps.store import lock_out
+from tubefly.numerics import numerical_platform
 from tubefly.sim import loop
 from tubefly.sim.loop import ExitStatus
 
@@ -272,3 +274,34 @@ def test_the_fault_axis_names_its_faults(tmp_path: Path) -> None:
     assert faults[2].pose_dropouts_s == ((5.0, 6.0),)
     with pytest.raises(ConfigError, match=r"sweep\.axes\.fault\[0\]: unknown fault 'meteor'"):
         sw.parse_spec({"base": "hover", "axes": {"fault": ["meteor"]}})
+
+
+def test_every_row_names_its_numerical_platform_and_a_mixed_sweep_is_flagged(
+    spec_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "out"
+    run(spec_dir, out)
+    platforms = {r["numerics"] for r in rows(out).values()}
+    assert platforms == {numerical_platform()}
+    report = CliRunner().invoke(sweep_report, [str(out), "--no-plots"])
+    assert report.exit_code == 0, report.output
+    assert f"numerical platform: {numerical_platform()}." in report.output
+    assert "numerical platforms" not in report.output  # one platform: no warning
+
+    # a row flown elsewhere (here: rewritten so) makes the report say so, with counts
+    part = next((out / "flights").glob("*.parquet"))
+    row = sw.read_flights(out).filter(pads.field("key") == part.name[5:-8]).to_pylist()[0]
+    row["numerics"] = "aarch64; numpy 2.4.6 (SIMD ASIMDHP); BLAS openblas 0.3.31 NEOVERSEN1"
+    sw.write_part(out / "flights", row)
+    report = CliRunner().invoke(sweep_report, [str(out), "--no-plots"])
+    assert report.exit_code == 0, report.output
+    assert "flown on 2 numerical platforms." in report.output
+    assert "(another BLAS kernel or SIMD routine)" in report.output
+    assert f"`{numerical_platform()}`: 3" in report.output and "NEOVERSEN1`: 1" in report.output
+
+
+def test_rows_of_the_older_schema_count_as_unrecorded_platforms() -> None:
+    assert platform_note([{"numerics": None}, {}]) == ("numerical platform: not recorded.",)
+    phrase, warning = platform_note([{"numerics": "a"}, {"numerics": None}])
+    assert phrase == "flown on 2 numerical platforms."
+    assert "`a`: 1; `not recorded`: 1 flights" in warning

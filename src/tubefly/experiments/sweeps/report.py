@@ -29,6 +29,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import statistics
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -344,6 +345,26 @@ class Report:
     """Per-cell statistics."""
 
 
+def platform_note(rows: Sequence[Mapping[str, Any]]) -> tuple[str, ...]:
+    """The rows' numerical platforms: a phrase for the header, and a warning if several.
+
+    A scenario and seed can fly differently on two platforms (another BLAS kernel or SIMD
+    routine, :mod:`tubefly.numerics`), so a sweep whose rows come from several is
+    compared by its rates, not seed by seed. Rows without the column (schema 2) count as
+    unrecorded.
+    """
+    counts = Counter(r.get("numerics") or "not recorded" for r in rows)
+    if len(counts) == 1:
+        return (f"numerical platform: {next(iter(counts))}.",)
+    listed = "; ".join(f"`{p}`: {n}" for p, n in sorted(counts.items()))
+    return (
+        f"flown on {len(counts)} numerical platforms.",
+        f"the rows come from {len(counts)} numerical platforms ({listed} flights): a seed "
+        "can fly differently on each (another BLAS kernel or SIMD routine), so compare "
+        "their rates, not their seeds.",
+    )
+
+
 def write_report(out: str | Path, *, plots: bool = True) -> Report:
     """Compute the statistics of the sweep in ``out``; write ``report.md`` and the plots.
 
@@ -382,11 +403,14 @@ def write_report(out: str | Path, *, plots: bool = True) -> Report:
     stats = cell_stats(rows, axes, order)
     versions = ", ".join(sorted({str(r.get("tubefly_version")) for r in rows}))
     errors = sum(r.get("error") is not None for r in rows)
+    platforms = platform_note(rows)
+    if len(platforms) > 1:
+        notes.append(platforms[1])
     lines = [
         f"# Sweep `{name}`",
         "",
         f"Base `{base}`; {len(rows)} of {total} flights done ({errors} with an error); "
-        f"tubefly {versions}.",
+        f"tubefly {versions}; {platforms[0]}",
         "",
         "Success: status GOAL_REACHED (for hover and track missions, COMPLETED counts too). "
         "n: flights flown; flights that raised are counted under errors and left out of n. "

@@ -38,6 +38,7 @@ import pyarrow.parquet as pq
 from tubefly import __version__
 from tubefly.errors import ConfigError
 from tubefly.experiments.sweeps.spec import AXES, FlightTask, SweepSpec, _axis_column, _is_number
+from tubefly.numerics import numerical_platform
 from tubefly.sim.metrics import ESTIMATION_KEYS, TRACKING_KEYS
 
 __all__ = [
@@ -145,8 +146,9 @@ SCHEMA = pa.schema(
         pa.field("overrides_json", pa.string()),
         pa.field("tubefly_version", pa.string()),
         pa.field("flown_by", pa.string()),
+        pa.field("numerics", pa.string()),
     ],
-    metadata={b"tubefly.sweep.schema": b"2"},
+    metadata={b"tubefly.sweep.schema": b"3"},
 )
 """Schema of every part file: the same columns and types in every row.
 
@@ -155,7 +157,10 @@ SCHEMA = pa.schema(
 report one, e.g. planner figures of a hover, or when it raised); ``error`` (``"Type:
 message"``, null on success) and ``traceback``; ``extra_json`` (summary keys without a
 column, as a JSON object, or null); ``overrides_json`` (the flight's scenario overrides);
-``tubefly_version`` and ``flown_by`` (``host:pid``) of the process that flew it.
+``tubefly_version`` and ``flown_by`` (``host:pid``) of the process that flew it, and
+``numerics``, its numerical platform (:func:`tubefly.numerics.numerical_platform`: the
+CPU's BLAS kernel and SIMD routines, which can change a forest flight's path; null in
+rows of schema 2).
 """
 
 
@@ -213,6 +218,7 @@ def _base_row(task: FlightTask) -> dict[str, Any]:
     row["overrides_json"] = json.dumps(task.overrides, sort_keys=True)
     row["tubefly_version"] = __version__
     row["flown_by"] = f"{socket.gethostname()}:{os.getpid()}"
+    row["numerics"] = numerical_platform()
     return row
 
 
