@@ -54,10 +54,11 @@ def _blas() -> str:
 def numerical_platform() -> str:
     """One line naming what decides a flight's last bits besides tubefly's own code.
 
-    The machine's architecture, numpy's version and SIMD targets, the BLAS libraries
-    (with the kernel OpenBLAS chose for this CPU), numba's version and the C library: two
-    processes with the same line fly a scenario and seed the same. Computed once a
-    process, after numpy (and what it loads) is imported.
+    The machine's architecture, numpy's version and SIMD targets, numpy's BLAS (with the
+    kernel OpenBLAS chose for this CPU), numba's version and the C library. Two processes
+    whose lines differ may fly a scenario and seed differently; the line does not name
+    every such cause (the CPU model, say), so equal lines make equal flights likely, not
+    certain. Computed once a process.
     """
     import numba
 

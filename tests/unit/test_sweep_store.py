@@ -289,8 +289,7 @@ def test_every_row_names_its_numerical_platform_and_a_mixed_sweep_is_flagged(
     assert "numerical platforms" not in report.output  # one platform: no warning
 
     # a row flown elsewhere (here: rewritten so) makes the report say so, with counts
-    part = next((out / "flights").glob("*.parquet"))
-    row = sw.read_flights(out).filter(pads.field("key") == part.name[5:-8]).to_pylist()[0]
+    row = sw.read_flights(out).to_pylist()[0]
     row["numerics"] = "aarch64; numpy 2.4.6 (SIMD ASIMDHP); BLAS openblas 0.3.31 NEOVERSEN1"
     sw.write_part(out / "flights", row)
     report = CliRunner().invoke(sweep_report, [str(out), "--no-plots"])
@@ -301,7 +300,7 @@ def test_every_row_names_its_numerical_platform_and_a_mixed_sweep_is_flagged(
 
 
 def test_rows_of_the_older_schema_count_as_unrecorded_platforms() -> None:
-    assert platform_note([{"numerics": None}, {}]) == ("numerical platform: not recorded.",)
+    assert platform_note([{"numerics": None}, {}]) == ("numerical platform: not recorded.", None)
     phrase, warning = platform_note([{"numerics": "a"}, {"numerics": None}])
     assert phrase == "flown on 2 numerical platforms."
     assert "`a`: 1; `not recorded`: 1 flights" in warning

@@ -345,7 +345,7 @@ class Report:
     """Per-cell statistics."""
 
 
-def platform_note(rows: Sequence[Mapping[str, Any]]) -> tuple[str, ...]:
+def platform_note(rows: Sequence[Mapping[str, Any]]) -> tuple[str, str | None]:
     """The rows' numerical platforms: a phrase for the header, and a warning if several.
 
     A scenario and seed can fly differently on two platforms (another BLAS kernel or SIMD
@@ -355,7 +355,7 @@ def platform_note(rows: Sequence[Mapping[str, Any]]) -> tuple[str, ...]:
     """
     counts = Counter(r.get("numerics") or "not recorded" for r in rows)
     if len(counts) == 1:
-        return (f"numerical platform: {next(iter(counts))}.",)
+        return f"numerical platform: {next(iter(counts))}.", None
     listed = "; ".join(f"`{p}`: {n}" for p, n in sorted(counts.items()))
     return (
         f"flown on {len(counts)} numerical platforms.",
@@ -403,14 +403,14 @@ def write_report(out: str | Path, *, plots: bool = True) -> Report:
     stats = cell_stats(rows, axes, order)
     versions = ", ".join(sorted({str(r.get("tubefly_version")) for r in rows}))
     errors = sum(r.get("error") is not None for r in rows)
-    platforms = platform_note(rows)
-    if len(platforms) > 1:
-        notes.append(platforms[1])
+    platform_phrase, platform_warning = platform_note(rows)
+    if platform_warning is not None:
+        notes.append(platform_warning)
     lines = [
         f"# Sweep `{name}`",
         "",
         f"Base `{base}`; {len(rows)} of {total} flights done ({errors} with an error); "
-        f"tubefly {versions}; {platforms[0]}",
+        f"tubefly {versions}; {platform_phrase}",
         "",
         "Success: status GOAL_REACHED (for hover and track missions, COMPLETED counts too). "
         "n: flights flown; flights that raised are counted under errors and left out of n. "
